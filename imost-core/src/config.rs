@@ -1,0 +1,280 @@
+//! The configuration registry: one TOML file names each component by `kind`.
+//!
+//! Each component family has a config trait deserialised by typetag from the `kind`
+//! key of its table; plugin crates implement it with an explicit snake_case name and
+//! also register a [`PluginInfo`] (via [`register_plugin!`](crate::register_plugin)) so
+//! `imost list` can show every plugin with a summary. A test checks the two agree.
+
+use std::fmt;
+use std::path::Path;
+
+use crate::annotator::Annotator;
+use crate::error::{ConfigError, Error, Result};
+use crate::extractor::FeatureExtractor;
+use crate::learner::Learner;
+use crate::memory::Memory;
+
+/// What a component may need to know when it is built.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BuildContext {
+    /// The run's seed, from the top-level `seed` key.
+    pub seed: u64,
+    /// Channels of the feature maps the extractor produces (0 while building the extractor).
+    pub feature_channels: usize,
+}
+
+/// Config of a [`FeatureExtractor`]: the `[extractor]` table.
+#[typetag::serde(tag = "kind")]
+pub trait ExtractorConfig: fmt::Debug + Send + Sync {
+    /// Validates the parameters and builds the extractor.
+    fn build(&self, ctx: &BuildContext) -> Result<Box<dyn FeatureExtractor>, ConfigError>;
+}
+
+/// Config of an [`Annotator`]: the `[annotator]` table.
+#[typetag::serde(tag = "kind")]
+pub trait AnnotatorConfig: fmt::Debug + Send + Sync {
+    /// Validates the parameters and builds the annotator.
+    fn build(&self, ctx: &BuildContext) -> Result<Box<dyn Annotator>, ConfigError>;
+}
+
+/// Config of a [`Memory`]: the `[memory]` table.
+#[typetag::serde(tag = "kind")]
+pub trait MemoryConfig: fmt::Debug + Send + Sync {
+    /// Validates the parameters and builds the memory.
+    fn build(&self, ctx: &BuildContext) -> Result<Box<dyn Memory>, ConfigError>;
+}
+
+/// Config of a [`Learner`]: the `[learner]` table.
+#[typetag::serde(tag = "kind")]
+pub trait LearnerConfig: fmt::Debug + Send + Sync {
+    /// Validates the parameters and builds the learner for `ctx.feature_channels` inputs.
+    fn build(&self, ctx: &BuildContext) -> Result<Box<dyn Learner>, ConfigError>;
+}
+
+/// The component families, in pipeline order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Family {
+    Extractor,
+    Annotator,
+    Memory,
+    Learner,
+}
+
+impl Family {
+    /// Every family, in pipeline order.
+    pub const ALL: [Family; 4] = [Family::Extractor, Family::Annotator, Family::Memory, Family::Learner];
+
+    /// The TOML table that configures this family.
+    pub fn table(self) -> &'static str {
+        match self {
+            Family::Extractor => "extractor",
+            Family::Annotator => "annotator",
+            Family::Memory => "memory",
+            Family::Learner => "learner",
+        }
+    }
+
+    /// The contract the family implements.
+    pub fn trait_name(self) -> &'static str {
+        match self {
+            Family::Extractor => "FeatureExtractor",
+            Family::Annotator => "Annotator",
+            Family::Memory => "Memory",
+            Family::Learner => "Learner",
+        }
+    }
+}
+
+/// A registered plugin, as `imost list` shows it.
+#[derive(Debug)]
+pub struct PluginInfo {
+    pub family: Family,
+    /// The `kind` value that selects it (its typetag name).
+    pub kind: &'static str,
+    /// One line saying what it is.
+    pub summary: &'static str,
+}
+
+inventory::collect!(PluginInfo);
+
+/// Registers a plugin for `imost list`; use it beside the `#[typetag::serde(name = ...)]`
+/// impl with the same name.
+///
+/// ```text
+/// imost_core::register_plugin!(Memory, "fifo", "first in, first out, uniform sampling");
+/// ```
+#[macro_export]
+macro_rules! register_plugin {
+    ($family:ident, $kind:literal, $summary:literal) => {
+        $crate::__private::inventory::submit! {
+            $crate::config::PluginInfo {
+                family: $crate::config::Family::$family,
+                kind: $kind,
+                summary: $summary,
+            }
+        }
+    };
+}
+
+/// Every registered plugin, sorted by family then kind.
+pub fn plugins() -> Vec<&'static PluginInfo> {
+    let mut all: Vec<&PluginInfo> = inventory::iter::<PluginInfo>.into_iter().collect();
+    all.sort_by_key(|p| (p.family, p.kind));
+    all
+}
+
+/// The registered kinds of one family, sorted.
+pub fn kinds(family: Family) -> Vec<&'static str> {
+    plugins().into_iter().filter(|p| p.family == family).map(|p| p.kind).collect()
+}
+
+/// Settings of the online loop (paper Sec. III, Fig. 2).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OnlineConfig {
+    /// Path length of footprints ahead of an image that supervise it, metres.
+    /// Default 3.0, WVN's and the paper's d_max.
+    pub d_max_m: f64,
+    /// Learner steps after each train frame. Default 1: one step per frame, as WVN's
+    /// fixed-rate training does at a ~10 Hz camera.
+    pub steps_per_frame: usize,
+    /// Nodes drawn from memory per step. Default 8, WVN's batch of images.
+    pub batch_nodes: usize,
+    /// Labelled pixels a node keeps, stratified half traversable. Default 1024: enough for
+    /// a stable per-node loss at 4 KiB·C per node.
+    pub pixels_per_node: usize,
+    /// Footprint-covered pixels a frame needs to become a node. Default 1.
+    pub min_traversable_pixels: usize,
+}
+
+impl Default for OnlineConfig {
+    fn default() -> Self {
+        Self { d_max_m: 3.0, steps_per_frame: 1, batch_nodes: 8, pixels_per_node: 1024, min_traversable_pixels: 1 }
+    }
+}
+
+impl OnlineConfig {
+    fn validate(&self) -> Result<(), ConfigError> {
+        crate::error::require_positive("d_max_m", self.d_max_m)?;
+        crate::error::require_at_least("batch_nodes", self.batch_nodes, 1)?;
+        crate::error::require_at_least("pixels_per_node", self.pixels_per_node, 1)?;
+        crate::error::require_at_least("min_traversable_pixels", self.min_traversable_pixels, 1)?;
+        Ok(())
+    }
+}
+
+/// Settings of the evaluation on test frames.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EvalConfig {
+    /// Overlay images written per scene (0 for none). Default 2.
+    pub overlays_per_scene: usize,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        Self { overlays_per_scene: 2 }
+    }
+}
+
+/// A whole variant: every component by kind, the seed and the loop settings.
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PipelineConfig {
+    /// A name for reports. Default: "unnamed".
+    #[serde(default = "default_name")]
+    pub name: String,
+    /// Seeds every random choice of the run. Default 0.
+    #[serde(default)]
+    pub seed: u64,
+    pub extractor: Box<dyn ExtractorConfig>,
+    pub annotator: Box<dyn AnnotatorConfig>,
+    pub memory: Box<dyn MemoryConfig>,
+    pub learner: Box<dyn LearnerConfig>,
+    #[serde(default)]
+    pub online: OnlineConfig,
+    #[serde(default)]
+    pub eval: EvalConfig,
+}
+
+fn default_name() -> String {
+    "unnamed".to_owned()
+}
+
+impl PipelineConfig {
+    /// Parses a TOML document; `origin` (a path or "embedded default") names it in errors.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+            ConfigError::invalid("", e.to_string().trim_end().to_owned()).from_origin(origin)
+        })?;
+        let config: Self = serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
+            let key = e.path().to_string();
+            let key = if key == "." { String::new() } else { key };
+            // toml repeats the key on a line of its own; the key is shown already.
+            let inner = e.inner().to_string();
+            let message = inner.lines().filter(|l| !l.starts_with("in `")).collect::<Vec<_>>().join(" ");
+            let message = explain_serde_message(&key, message.trim());
+            // Name the misspelt key itself, not only the table holding it.
+            let key = match message.strip_prefix("unknown field `").and_then(|r| r.split('`').next()) {
+                Some(field) if key.is_empty() => field.to_owned(),
+                Some(field) => format!("{key}.{field}"),
+                None => key,
+            };
+            ConfigError::invalid(key, message).from_origin(origin)
+        })?;
+        config.online.validate().map_err(|e| e.in_table("online").from_origin(origin))?;
+        Ok(config)
+    }
+
+    /// Reads and parses a TOML file.
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        Ok(Self::from_toml(&text, &path.display().to_string())?)
+    }
+
+    /// Builds every component, validating its parameters; errors name `table.key`.
+    pub fn build(&self) -> Result<Components, ConfigError> {
+        let mut ctx = BuildContext { seed: self.seed, feature_channels: 0 };
+        let extractor = self.extractor.build(&ctx).map_err(|e| e.in_table("extractor"))?;
+        ctx.feature_channels = extractor.channels();
+        Ok(Components {
+            annotator: self.annotator.build(&ctx).map_err(|e| e.in_table("annotator"))?,
+            memory: self.memory.build(&ctx).map_err(|e| e.in_table("memory"))?,
+            learner: self.learner.build(&ctx).map_err(|e| e.in_table("learner"))?,
+            extractor,
+        })
+    }
+}
+
+/// Turns typetag's "unknown variant" message into one that says it is about `kind` and
+/// lists the registered kinds of that family.
+fn explain_serde_message(key: &str, message: &str) -> String {
+    let family = Family::ALL.into_iter().find(|f| key == f.table() || key.strip_suffix(".kind") == Some(f.table()));
+    match family {
+        Some(family) if message.starts_with("unknown variant") => {
+            let found = message.split('`').nth(1).unwrap_or("?");
+            format!("unknown {} kind `{found}`; registered kinds: {}", family.table(), kinds(family).join(", "))
+        }
+        Some(family) if message.contains("missing field `kind`") => {
+            format!("missing `kind`; registered kinds: {}", kinds(family).join(", "))
+        }
+        _ => message.to_owned(),
+    }
+}
+
+/// The built components of a pipeline.
+pub struct Components {
+    pub extractor: Box<dyn FeatureExtractor>,
+    pub annotator: Box<dyn Annotator>,
+    pub memory: Box<dyn Memory>,
+    pub learner: Box<dyn Learner>,
+}
+
+impl fmt::Debug for Components {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Components")
+            .field("feature_channels", &self.extractor.channels())
+            .field("memory_nodes", &self.memory.len())
+            .finish_non_exhaustive()
+    }
+}

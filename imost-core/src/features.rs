@@ -1,0 +1,103 @@
+//! Dense feature maps: C×H×W, one feature vector per pixel.
+
+use crate::error::{Error, Result};
+
+/// A dense feature map in channel-major (C×H×W) order, at image resolution.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FeatureMap {
+    channels: usize,
+    height: usize,
+    width: usize,
+    data: Vec<f32>,
+}
+
+impl FeatureMap {
+    /// Wraps `data` (C×H×W, channel-major); fails when the length does not match.
+    pub fn new(channels: usize, height: usize, width: usize, data: Vec<f32>) -> Result<Self> {
+        let expected = channels * height * width;
+        if data.len() != expected {
+            return Err(Error::shape(
+                "feature map",
+                format!("{channels}×{height}×{width} = {expected} values"),
+                format!("{} values", data.len()),
+            ));
+        }
+        Ok(Self { channels, height, width, data })
+    }
+
+    /// A map of zeros.
+    pub fn zeros(channels: usize, height: usize, width: usize) -> Self {
+        Self { channels, height, width, data: vec![0.0; channels * height * width] }
+    }
+
+    pub fn channels(&self) -> usize {
+        self.channels
+    }
+
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Number of pixels, H·W.
+    pub fn pixel_count(&self) -> usize {
+        self.height * self.width
+    }
+
+    /// All values, channel-major.
+    pub fn data(&self) -> &[f32] {
+        &self.data
+    }
+
+    /// One channel as an H·W row-major plane.
+    pub fn channel(&self, c: usize) -> &[f32] {
+        let plane = self.pixel_count();
+        &self.data[c * plane..(c + 1) * plane]
+    }
+
+    /// One channel, mutable.
+    pub fn channel_mut(&mut self, c: usize) -> &mut [f32] {
+        let plane = self.pixel_count();
+        &mut self.data[c * plane..(c + 1) * plane]
+    }
+
+    /// The feature vector of pixel `index` (row-major), copied into `out`.
+    pub fn pixel_into(&self, index: usize, out: &mut [f32]) {
+        let plane = self.pixel_count();
+        for (c, value) in out.iter_mut().enumerate().take(self.channels) {
+            *value = self.data[c * plane + index];
+        }
+    }
+
+    /// Pixel-major (H·W×C) copy, the layout learners consume.
+    pub fn to_pixel_major(&self) -> Vec<f32> {
+        let plane = self.pixel_count();
+        let mut out = vec![0.0; self.data.len()];
+        for c in 0..self.channels {
+            let src = &self.data[c * plane..(c + 1) * plane];
+            for (p, &v) in src.iter().enumerate() {
+                out[p * self.channels + c] = v;
+            }
+        }
+        out
+    }
+
+    /// Fails when any value is NaN or infinite, naming the first one.
+    pub fn check_finite(&self) -> Result<()> {
+        match self.data.iter().position(|v| !v.is_finite()) {
+            None => Ok(()),
+            Some(i) => {
+                let plane = self.pixel_count().max(1);
+                Err(Error::InvalidInput(format!(
+                    "feature map holds a non-finite value {} at channel {}, pixel {}",
+                    self.data[i],
+                    i / plane,
+                    i % plane
+                )))
+            }
+        }
+    }
+}

@@ -1,0 +1,217 @@
+//! Binary traversability metrics (paper Sec. IV-C): AUROC, the optimal threshold α and
+//! its bias β = |0.5 − α|, and precision, recall, F1 and IoU at the 0.5 decision threshold.
+//! Pixels labelled [`Label::Unknown`] are ignored.
+
+use crate::error::{Error, Result};
+use crate::mask::Label;
+
+/// Scores at or above this are predicted traversable.
+pub const DECISION_THRESHOLD: f32 = 0.5;
+
+/// The metrics of one evaluation. A value is `None` where it is undefined (AUROC with
+/// one class only, precision with no positive prediction, ...).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BinaryMetrics {
+    pub auroc: Option<f64>,
+    /// Threshold of the ROC point nearest (0, 1) by Euclidean distance of (FPR, 1 − TPR).
+    pub alpha: Option<f64>,
+    /// |0.5 − α|.
+    pub beta: Option<f64>,
+    pub precision: Option<f64>,
+    pub recall: Option<f64>,
+    pub f1: Option<f64>,
+    pub iou: Option<f64>,
+    /// Labelled traversable pixels.
+    pub positives: u64,
+    /// Labelled non-traversable pixels.
+    pub negatives: u64,
+}
+
+/// Collects scored pixels over many frames, then computes [`BinaryMetrics`] exactly.
+#[derive(Debug, Clone, Default)]
+pub struct MetricsAccumulator {
+    /// (score, is traversable) of every labelled pixel.
+    pixels: Vec<(f32, bool)>,
+}
+
+impl MetricsAccumulator {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds one frame; `scores` and `labels` are row-major over the same pixels.
+    pub fn push(&mut self, scores: &[f32], labels: &[Label]) -> Result<()> {
+        if scores.len() != labels.len() {
+            return Err(Error::shape(
+                "metrics input",
+                format!("{} labels", labels.len()),
+                format!("{} scores", scores.len()),
+            ));
+        }
+        if let Some(bad) = scores.iter().find(|s| !s.is_finite()) {
+            return Err(Error::InvalidInput(format!("prediction holds a non-finite score {bad}")));
+        }
+        self.pixels.extend(scores.iter().zip(labels).filter_map(|(&s, l)| match l {
+            Label::Traversable => Some((s, true)),
+            Label::NotTraversable => Some((s, false)),
+            Label::Unknown => None,
+        }));
+        Ok(())
+    }
+
+    /// Merges another accumulator's pixels into this one.
+    pub fn extend(&mut self, other: &MetricsAccumulator) {
+        self.pixels.extend_from_slice(&other.pixels);
+    }
+
+    /// Number of labelled pixels collected.
+    pub fn len(&self) -> usize {
+        self.pixels.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.pixels.is_empty()
+    }
+
+    /// The metrics over everything pushed so far.
+    pub fn finish(&self) -> BinaryMetrics {
+        let positives = self.pixels.iter().filter(|p| p.1).count() as u64;
+        let negatives = self.pixels.len() as u64 - positives;
+        let (mut tp, mut fp, mut fn_) = (0u64, 0u64, 0u64);
+        for &(score, positive) in &self.pixels {
+            match (score >= DECISION_THRESHOLD, positive) {
+                (true, true) => tp += 1,
+                (true, false) => fp += 1,
+                (false, true) => fn_ += 1,
+                (false, false) => {}
+            }
+        }
+        let ratio = |num: u64, den: u64| (den > 0).then(|| num as f64 / den as f64);
+        let (auroc, alpha) = self.roc(positives, negatives);
+        BinaryMetrics {
+            auroc,
+            alpha,
+            beta: alpha.map(|a| (0.5 - a).abs()),
+            precision: ratio(tp, tp + fp),
+            recall: ratio(tp, tp + fn_),
+            f1: ratio(2 * tp, 2 * tp + fp + fn_),
+            iou: ratio(tp, tp + fp + fn_),
+            positives,
+            negatives,
+        }
+    }
+
+    /// Exact AUROC (ties count one half, the trapezoid rule over tied groups) and α.
+    fn roc(&self, positives: u64, negatives: u64) -> (Option<f64>, Option<f64>) {
+        if positives == 0 || negatives == 0 {
+            return (None, None);
+        }
+        let mut sorted = self.pixels.clone();
+        sorted.sort_unstable_by(|a, b| b.0.total_cmp(&a.0));
+        let (p, n) = (positives as f64, negatives as f64);
+        let (mut tp, mut fp) = (0u64, 0u64);
+        let mut area = 0.0f64;
+        let mut best: Option<(f64, f64)> = None; // (distance, threshold)
+        let mut i = 0;
+        while i < sorted.len() {
+            let score = sorted[i].0;
+            let (tp_before, fp_before) = (tp, fp);
+            while i < sorted.len() && sorted[i].0 == score {
+                if sorted[i].1 {
+                    tp += 1;
+                } else {
+                    fp += 1;
+                }
+                i += 1;
+            }
+            area += (fp - fp_before) as f64 * (tp + tp_before) as f64 / 2.0;
+            let (fpr, tpr) = (fp as f64 / n, tp as f64 / p);
+            let distance = fpr.hypot(1.0 - tpr);
+            // Strictly smaller: among equally near points the highest threshold wins.
+            if best.is_none_or(|(d, _)| distance < d) {
+                best = Some((distance, f64::from(score)));
+            }
+        }
+        (Some(area / (p * n)), best.map(|(_, t)| t))
+    }
+}
+
+/// Metrics of a single frame or set of pixels.
+pub fn binary_metrics(scores: &[f32], labels: &[Label]) -> Result<BinaryMetrics> {
+    let mut acc = MetricsAccumulator::new();
+    acc.push(scores, labels)?;
+    Ok(acc.finish())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use Label::{NotTraversable as N, Traversable as T, Unknown as U};
+
+    fn close(a: Option<f64>, b: f64) -> bool {
+        a.is_some_and(|a| (a - b).abs() < 1e-12)
+    }
+
+    #[test]
+    fn hand_worked_example() {
+        // Positive pairs ranked correctly: (0.9 > 0.8), (0.9 > 0.6), (0.7 > 0.6): 3 of 4.
+        let m = binary_metrics(&[0.9, 0.8, 0.7, 0.6, 0.1], &[T, N, T, N, U]).unwrap();
+        assert!(close(m.auroc, 0.75));
+        // ROC points: t=0.9 (0, ½) d=½; t=0.8 (½, ½) d≈0.71; t=0.7 (½, 1) d=½; t=0.6 (1, 1).
+        // The first of the two nearest (the highest threshold) is kept.
+        assert!(close(m.alpha, f64::from(0.9f32)));
+        assert!(close(m.beta, f64::from(0.9f32) - 0.5));
+        // At 0.5 everything labelled is positive: TP 2, FP 2, FN 0.
+        assert!(close(m.precision, 0.5));
+        assert!(close(m.recall, 1.0));
+        assert!(close(m.f1, 2.0 / 3.0));
+        assert!(close(m.iou, 0.5));
+        assert_eq!((m.positives, m.negatives), (2, 2));
+    }
+
+    #[test]
+    fn ties_count_one_half() {
+        let m = binary_metrics(&[0.5, 0.5], &[T, N]).unwrap();
+        assert!(close(m.auroc, 0.5));
+        let m = binary_metrics(&[0.3, 0.3, 0.3, 0.9], &[T, N, N, T]).unwrap();
+        // Pairs: 0.9 beats both negatives (2), 0.3 ties both (2 × ½): 3 of 4.
+        assert!(close(m.auroc, 0.75));
+    }
+
+    #[test]
+    fn perfect_and_inverted_rankings() {
+        let perfect = binary_metrics(&[0.9, 0.8, 0.2, 0.1], &[T, T, N, N]).unwrap();
+        assert!(close(perfect.auroc, 1.0));
+        assert!(close(perfect.alpha, f64::from(0.8f32)));
+        assert!(close(perfect.iou, 1.0));
+        let inverted = binary_metrics(&[0.1, 0.2, 0.8, 0.9], &[T, T, N, N]).unwrap();
+        assert!(close(inverted.auroc, 0.0));
+        assert!(close(inverted.iou, 0.0));
+        assert!(close(inverted.precision, 0.0));
+    }
+
+    #[test]
+    fn undefined_values_are_none() {
+        let m = binary_metrics(&[0.2, 0.3], &[N, N]).unwrap();
+        assert_eq!(m.auroc, None);
+        assert_eq!(m.precision, None);
+        assert_eq!(m.recall, None);
+        assert_eq!(m.iou, None);
+        let empty = binary_metrics(&[0.2], &[U]).unwrap();
+        assert_eq!(empty.positives + empty.negatives, 0);
+    }
+
+    #[test]
+    fn pooled_frames_equal_one_big_frame() {
+        let mut acc = MetricsAccumulator::new();
+        acc.push(&[0.9, 0.8], &[T, N]).unwrap();
+        acc.push(&[0.7, 0.6, 0.1], &[T, N, U]).unwrap();
+        assert_eq!(acc.finish(), binary_metrics(&[0.9, 0.8, 0.7, 0.6, 0.1], &[T, N, T, N, U]).unwrap());
+    }
+
+    #[test]
+    fn bad_input_is_an_error() {
+        assert!(binary_metrics(&[0.1], &[T, N]).is_err());
+        assert!(binary_metrics(&[f32::NAN, 0.1], &[T, N]).is_err());
+    }
+}

@@ -1,0 +1,109 @@
+//! The `imost` command line: run a variant on a walk, list the plugins, run the demo.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::Context as _;
+use clap::{Parser, Subcommand};
+use imost::core::config::{Family, PipelineConfig, plugins};
+use imost::core::walk::Walk;
+use imost::pipeline::{RunOptions, run, write_config_copy};
+
+#[derive(Parser)]
+#[command(name = "imost", version, about = "Continual self-supervised traversability learning (IMOST)")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Stream a walk's train frames through a variant, then evaluate on its test frames.
+    Run {
+        /// The variant's TOML file (see configs/).
+        config: PathBuf,
+        /// The walk folder (imost-walk/1).
+        #[arg(long)]
+        walk: PathBuf,
+        /// Where metrics.json, events.jsonl, overlays/ and the weights go.
+        #[arg(long)]
+        out: PathBuf,
+        /// No progress bars.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Print every registered plugin, per trait, sorted.
+    List,
+    /// Render the built-in synthetic walk and run the embedded default variant on it.
+    Demo {
+        /// Output folder: the walk goes to <out>/walk, the results to <out>/run.
+        #[arg(long, default_value = "demo-out")]
+        out: PathBuf,
+        /// A variant to run instead of the embedded default (configs/wvn.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Multiplies the number of frames per scene.
+        #[arg(long, default_value_t = 1.0)]
+        frames_scale: f64,
+        /// No progress bars.
+        #[arg(long)]
+        quiet: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    match dispatch(Cli::parse().command) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(error) => {
+            eprintln!("error: {error:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn dispatch(command: Command) -> anyhow::Result<()> {
+    match command {
+        Command::Run { config, walk, out, quiet } => {
+            let text = std::fs::read_to_string(&config).with_context(|| format!("cannot read {}", config.display()))?;
+            let parsed = PipelineConfig::from_toml(&text, &config.display().to_string())?;
+            run_and_print(&parsed, &text, &walk, &out, quiet)
+        }
+        Command::List => {
+            for family in Family::ALL {
+                println!("{} ([{}] kind = ...):", family.trait_name(), family.table());
+                for plugin in plugins().into_iter().filter(|p| p.family == family) {
+                    println!("  {:<16} {}", plugin.kind, plugin.summary);
+                }
+            }
+            Ok(())
+        }
+        Command::Demo { out, config, frames_scale, quiet } => {
+            if !(frames_scale.is_finite() && frames_scale > 0.0) {
+                anyhow::bail!("--frames-scale must be a positive number, found {frames_scale}");
+            }
+            let (text, origin) = match &config {
+                Some(path) => (
+                    std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?,
+                    path.display().to_string(),
+                ),
+                None => (imost::DEFAULT_CONFIG.to_owned(), "embedded default (configs/wvn.toml)".to_owned()),
+            };
+            let parsed = PipelineConfig::from_toml(&text, &origin)?;
+            let walk_dir = out.join("walk");
+            if !quiet {
+                eprintln!("rendering the demo walk to {}", walk_dir.display());
+            }
+            imost::sim::demo_walk(320, 240, frames_scale).render(&walk_dir)?;
+            run_and_print(&parsed, &text, &walk_dir, &out.join("run"), quiet)
+        }
+    }
+}
+
+fn run_and_print(config: &PipelineConfig, text: &str, walk: &Path, out: &Path, quiet: bool) -> anyhow::Result<()> {
+    let walk = Walk::open(walk)?;
+    write_config_copy(out, text)?;
+    let report = run(config, &walk, &RunOptions { out: out.to_owned(), quiet })?;
+    print!("{}", report.summary());
+    println!("results: {}", out.display());
+    Ok(())
+}

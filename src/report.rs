@@ -1,0 +1,131 @@
+//! What a run measured, as written to `metrics.json` and printed at the end.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use imost_core::metrics::BinaryMetrics;
+use imost_core::{ClusterSummary, Error, Result};
+
+/// Metrics on the test frames of one scene.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SceneMetrics {
+    pub scene: String,
+    pub test_frames: usize,
+    pub metrics: BinaryMetrics,
+}
+
+/// The stored nodes and clusters at the end of the stream.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MemoryReport {
+    pub nodes: usize,
+    pub bytes: usize,
+    pub clusters: Vec<ClusterSummary>,
+}
+
+/// Counters and timing of the online loop.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StreamReport {
+    pub train_frames: usize,
+    /// Frames whose annotation had too few traversable pixels to become a node.
+    pub frames_without_supervision: usize,
+    pub nodes_offered: usize,
+    pub learner_steps: usize,
+    /// Loss of the last learner step, if any ran.
+    pub final_loss: Option<f32>,
+    /// Wall time of the whole online loop (all stages), seconds.
+    pub seconds: f64,
+    pub frames_per_second: f64,
+}
+
+/// Everything one `imost run` measured.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RunReport {
+    pub config: String,
+    pub walk: String,
+    pub seed: u64,
+    /// Over every labelled pixel of every test frame.
+    pub overall: BinaryMetrics,
+    /// Per scene, in the walk's order.
+    pub per_scene: Vec<SceneMetrics>,
+    /// The annotator's masks against ground truth on the train frames that have it
+    /// (traversable = 1, anything else = 0).
+    pub annotation: Option<BinaryMetrics>,
+    pub memory: MemoryReport,
+    pub stream: StreamReport,
+}
+
+impl RunReport {
+    /// Writes the report as pretty JSON, atomically (temporary file, then rename), so a
+    /// crash never leaves a half-written `metrics.json` over a good one.
+    pub fn write_json(&self, path: &Path) -> Result<()> {
+        let text = serde_json::to_string_pretty(self)
+            .map_err(|e| Error::InvalidInput(format!("cannot encode the report: {e}")))?;
+        write_atomically(path, text.as_bytes())
+    }
+
+    /// A plain-text summary: overall and per-scene metrics, the memory, the timing.
+    pub fn summary(&self) -> String {
+        let mut out = String::new();
+        let _ = writeln!(out, "{} on {} (seed {})", self.config, self.walk, self.seed);
+        let _ = writeln!(
+            out,
+            "{:<16} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7}",
+            "test set", "AUROC", "beta", "F1", "prec", "recall", "IoU"
+        );
+        let mut row = |name: &str, m: &BinaryMetrics| {
+            let f = |v: Option<f64>| v.map_or_else(|| "-".to_owned(), |v| format!("{v:.4}"));
+            let _ = writeln!(
+                out,
+                "{:<16} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7}",
+                name,
+                f(m.auroc),
+                f(m.beta),
+                f(m.f1),
+                f(m.precision),
+                f(m.recall),
+                f(m.iou)
+            );
+        };
+        row("all", &self.overall);
+        for scene in &self.per_scene {
+            row(&scene.scene, &scene.metrics);
+        }
+        if let Some(annotation) = &self.annotation {
+            row("annotation", annotation);
+        }
+        let _ = writeln!(
+            out,
+            "memory: {} nodes in {} cluster(s), {:.1} KiB",
+            self.memory.nodes,
+            self.memory.clusters.len(),
+            self.memory.bytes as f64 / 1024.0
+        );
+        for cluster in &self.memory.clusters {
+            let scenes: Vec<String> = cluster.scenes.iter().map(|(s, n)| format!("{s}: {n}")).collect();
+            let _ =
+                writeln!(out, "  cluster {:>2}: {:>4} nodes ({})", cluster.id, cluster.nodes.len(), scenes.join(", "));
+        }
+        let _ = writeln!(
+            out,
+            "stream: {} train frames ({} without supervision), {} learner steps, {:.1} frames/s",
+            self.stream.train_frames,
+            self.stream.frames_without_supervision,
+            self.stream.learner_steps,
+            self.stream.frames_per_second
+        );
+        out
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same folder, synced and
+/// renamed into place.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    use std::io::Write;
+    let dir = path.parent().unwrap_or_else(|| Path::new("."));
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.tmp"));
+    let mut file = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+    file.write_all(bytes).map_err(|e| Error::io(&tmp, e))?;
+    file.sync_all().map_err(|e| Error::io(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+}

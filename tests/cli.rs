@@ -1,0 +1,155 @@
+//! The `imost` binary end to end: list, run, demo, and the errors users see.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use common::{edit_line, repo_file, tiny_walk};
+
+fn imost(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_imost")).args(args).output().expect("the binary runs")
+}
+
+fn stderr(output: &Output) -> String {
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+fn assert_clean_failure(output: &Output) -> String {
+    let message = stderr(output);
+    assert_eq!(output.status.code(), Some(1), "expected a reported error, got {:?}: {message}", output.status);
+    assert!(!message.contains("panicked"), "a panic instead of an error: {message}");
+    message
+}
+
+#[test]
+fn list_shows_every_plugin_sorted_per_trait() {
+    let output = imost(&["list"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let text = String::from_utf8_lossy(&output.stdout);
+    let kinds: Vec<String> = text
+        .lines()
+        .map(|line| {
+            if line.starts_with("  ") {
+                format!("  {}", line.split_whitespace().next().unwrap_or(""))
+            } else {
+                line.split_whitespace().next().unwrap_or("").to_owned()
+            }
+        })
+        .collect();
+    assert_eq!(
+        kinds,
+        [
+            "FeatureExtractor",
+            "  lab_texture",
+            "Annotator",
+            "  footprint",
+            "Memory",
+            "  fifo",
+            "  wvn_unbounded",
+            "Learner",
+            "  wvn_mlp"
+        ]
+    );
+}
+
+#[test]
+fn run_writes_metrics_events_weights_and_overlays() {
+    let dir = tempfile::tempdir().unwrap();
+    let walk = tiny_walk(dir.path());
+    let out = dir.path().join("out");
+    let output = imost(&[
+        "run",
+        repo_file("configs/wvn-fifo.toml").to_str().unwrap(),
+        "--walk",
+        walk.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(stdout.contains("AUROC") && stdout.contains("garden"), "{stdout}");
+
+    let metrics: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("metrics.json")).unwrap()).unwrap();
+    let auroc = metrics["overall"]["auroc"].as_f64().expect("an AUROC");
+    assert!(auroc > 0.6, "the learner should rank path above surroundings on its own walk: AUROC {auroc}");
+    assert_eq!(metrics["per_scene"].as_array().unwrap().len(), 3);
+    assert!(metrics["memory"]["nodes"].as_u64().unwrap() > 0);
+    let events = std::fs::read_to_string(out.join("events.jsonl")).unwrap();
+    assert!(events.lines().count() >= metrics["memory"]["nodes"].as_u64().unwrap() as usize);
+    assert!(out.join("learner.safetensors").is_file());
+    assert!(out.join("config.toml").is_file());
+    let overlays = std::fs::read_dir(out.join("overlays")).unwrap().count();
+    assert_eq!(overlays, 3 * 2, "two overlays per scene");
+}
+
+#[test]
+fn demo_renders_its_walk_and_runs_the_embedded_default() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demo");
+    let output = imost(&["demo", "--out", out.to_str().unwrap(), "--frames-scale", "0.15", "--quiet"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(String::from_utf8_lossy(&output.stdout).contains("wvn on demo"));
+    assert!(out.join("walk/walk.toml").is_file());
+    assert!(out.join("run/metrics.json").is_file());
+}
+
+fn write_config(dir: &Path, from: &str, edit: impl Fn(&str) -> String) -> String {
+    let text = std::fs::read_to_string(repo_file(from)).unwrap();
+    let path = dir.join("edited.toml");
+    std::fs::write(&path, edit(&text)).unwrap();
+    path.to_str().unwrap().to_owned()
+}
+
+fn run_with(config: &str, walk: &Path, out: &Path) -> Output {
+    imost(&["run", config, "--walk", walk.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
+}
+
+#[test]
+fn misspelt_kind_or_field_names_the_key_and_the_choices() {
+    let dir = tempfile::tempdir().unwrap();
+    let walk = dir.path().join("no-walk-needed");
+    let out = dir.path().join("out");
+
+    let config = write_config(dir.path(), "configs/wvn-fifo.toml", |t| t.replace("kind = \"fifo\"", "kind = \"fifi\""));
+    let message = assert_clean_failure(&run_with(&config, &walk, &out));
+    assert!(message.contains("edited.toml: `memory.kind`: unknown memory kind `fifi`"), "{message}");
+    assert!(message.contains("registered kinds: fifo, wvn_unbounded"), "{message}");
+
+    let config = write_config(dir.path(), "configs/wvn-fifo.toml", |t| t.replace("capacity = 150", "capacitty = 150"));
+    let message = assert_clean_failure(&run_with(&config, &walk, &out));
+    assert!(message.contains("`memory.capacitty`") && message.contains("unknown field `capacitty`"), "{message}");
+
+    let config = write_config(dir.path(), "configs/wvn-fifo.toml", |t| t.replace("capacity = 150", "capacity = 0"));
+    let walk = tiny_walk(dir.path());
+    let message = assert_clean_failure(&run_with(&config, &walk, &out));
+    assert!(message.contains("`memory.capacity`: must be at least 1, found 0"), "{message}");
+}
+
+#[test]
+fn corrupt_image_and_nan_pose_are_reported_with_file_and_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let walk = tiny_walk(dir.path());
+    let out = dir.path().join("out");
+    let config = repo_file("configs/wvn.toml");
+    let config = config.to_str().unwrap();
+
+    // Frame 3 (line 5 of frames.csv) gets a truncated PNG.
+    let image = walk.join("images/000003.png");
+    let bytes = std::fs::read(&image).unwrap();
+    std::fs::write(&image, &bytes[..bytes.len() / 3]).unwrap();
+    let message = assert_clean_failure(&run_with(config, &walk, &out));
+    assert!(message.contains("000003.png") && message.contains("frames.csv line 5"), "{message}");
+
+    let walk = tiny_walk(&dir.path().join("second"));
+    edit_line(&walk.join("frames.csv"), 4, |l| {
+        let mut fields: Vec<&str> = l.split(',').collect();
+        fields[9] = "nan";
+        fields.join(",")
+    });
+    let message = assert_clean_failure(&run_with(config, &walk, &out));
+    assert!(message.contains("frames.csv line 4, column `qx`"), "{message}");
+}

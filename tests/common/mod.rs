@@ -1,0 +1,28 @@
+//! Helpers shared by the integration tests: tiny walks rendered by the tests themselves.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+
+// The plugin crates must be linked into every test binary for their registrations.
+use imost as _;
+
+/// Renders a tiny three-scene walk (80×60, a few frames per scene) into `dir`.
+pub fn tiny_walk(dir: &Path) -> PathBuf {
+    let walk = dir.join("walk");
+    imost::sim::demo_walk(80, 60, 0.25).render(&walk).expect("the tiny walk renders");
+    walk
+}
+
+/// A repository file, by its path from the workspace root.
+pub fn repo_file(relative: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(relative)
+}
+
+/// Rewrites line `line` (1-based) of `path` with `edit`.
+pub fn edit_line(path: &Path, line: usize, edit: impl Fn(&str) -> String) {
+    let text = std::fs::read_to_string(path).expect("readable");
+    let lines: Vec<String> =
+        text.lines().enumerate().map(|(i, l)| if i + 1 == line { edit(l) } else { l.to_owned() }).collect();
+    std::fs::write(path, lines.join("\n") + "\n").expect("writable");
+}

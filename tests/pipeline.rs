@@ -1,0 +1,106 @@
+//! The online loop through the library: determinism and the shipped variants.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use imost::core::config::{Family, PipelineConfig, kinds, plugins};
+use imost::core::walk::Walk;
+use imost::pipeline::{RunOptions, run};
+
+use common::{repo_file, tiny_walk};
+
+fn load(relative: &str) -> PipelineConfig {
+    PipelineConfig::from_file(&repo_file(relative)).expect("shipped configs parse")
+}
+
+#[test]
+fn same_config_and_walk_give_identical_numbers() {
+    let dir = tempfile::tempdir().unwrap();
+    let walk = Walk::open(&tiny_walk(dir.path())).unwrap();
+    let config = load("configs/wvn.toml");
+    let report = |name: &str| {
+        let options = RunOptions { out: dir.path().join(name), quiet: true };
+        let mut report = run(&config, &walk, &options).unwrap();
+        report.stream.seconds = 0.0;
+        report.stream.frames_per_second = 0.0;
+        report
+    };
+    let (a, b) = (report("a"), report("b"));
+    assert_eq!(a, b);
+    assert_eq!(
+        std::fs::read(dir.path().join("a/learner.safetensors")).unwrap(),
+        std::fs::read(dir.path().join("b/learner.safetensors")).unwrap()
+    );
+    // WVN's memory keeps nodes 0.2 m apart on a walk sampled every 0.15 m.
+    assert!(a.memory.nodes < a.stream.nodes_offered && a.memory.nodes > 0);
+    assert!(a.stream.learner_steps > 0 && a.stream.final_loss.is_some_and(f32::is_finite));
+    // Footprint labels are sparse but exact: precision 1 against ground truth.
+    let annotation = a.annotation.expect("the tiny walk has ground truth on train frames");
+    assert!(annotation.precision.is_some_and(|p| p > 0.99), "{annotation:?}");
+}
+
+#[test]
+fn every_shipped_config_parses_and_builds() {
+    for entry in std::fs::read_dir(repo_file("configs")).unwrap() {
+        let path = entry.unwrap().path();
+        let config = PipelineConfig::from_file(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        config.build().unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    }
+    let embedded = PipelineConfig::from_toml(imost::DEFAULT_CONFIG, "embedded").unwrap();
+    assert_eq!(embedded.name, "wvn");
+}
+
+#[test]
+fn registry_lists_every_plugin_and_agrees_with_typetag() {
+    let listed: Vec<(Family, &str)> = plugins().iter().map(|p| (p.family, p.kind)).collect();
+    assert_eq!(
+        listed,
+        vec![
+            (Family::Extractor, "lab_texture"),
+            (Family::Annotator, "footprint"),
+            (Family::Memory, "fifo"),
+            (Family::Memory, "wvn_unbounded"),
+            (Family::Learner, "wvn_mlp"),
+        ]
+    );
+    // Every listed kind deserialises with its defaults and builds: the inventory list and
+    // the typetag registry cannot drift apart.
+    for extractor in kinds(Family::Extractor) {
+        for annotator in kinds(Family::Annotator) {
+            for memory in kinds(Family::Memory) {
+                for learner in kinds(Family::Learner) {
+                    let text = format!(
+                        "[extractor]\nkind = \"{extractor}\"\n[annotator]\nkind = \"{annotator}\"\n\
+                         [memory]\nkind = \"{memory}\"\n[learner]\nkind = \"{learner}\"\n"
+                    );
+                    let config = PipelineConfig::from_toml(&text, "generated").unwrap();
+                    config.build().unwrap();
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn config_errors_name_the_key() {
+    let base = std::fs::read_to_string(repo_file("configs/wvn.toml")).unwrap();
+    let error = |edit: &dyn Fn(&str) -> String| {
+        PipelineConfig::from_toml(&edit(&base), "x.toml").and_then(|c| c.build().map(|_| ())).unwrap_err().to_string()
+    };
+    assert!(
+        error(&|t| t.replace("lab_texture", "lab_textur"))
+            .contains("x.toml: `extractor.kind`: unknown extractor kind `lab_textur`; registered kinds: lab_texture")
+    );
+    assert!(
+        error(&|t| t.replace("[annotator]\nkind = \"footprint\"", "[annotator]"))
+            .contains("`annotator`: missing `kind`")
+    );
+    assert!(
+        error(&|t| t.replace("learning_rate = 1e-3", "learning_rate = -0.1"))
+            .contains("`learner.learning_rate`: must be a positive number")
+    );
+    assert!(error(&|t| t.replace("d_max_m = 3.0", "d_max_m = 0.0")).contains("`online.d_max_m`"));
+    assert!(error(&|t| t.replace("seed = 0", "sede = 0")).contains("unknown field `sede`"));
+    assert!(error(&|t| t.replace("[memory]", "[memory")).contains("x.toml"));
+}

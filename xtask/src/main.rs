@@ -1,0 +1,39 @@
+//! `cargo xtask`: project tasks that are not part of the product.
+//!
+//! - `tidy`: the house rules that a compiler does not check (imost-core depends on no
+//!   backend, every source file opens with a `//!` line, every crate uses the workspace
+//!   lints). The same checks run as a `#[test]`, so `cargo test` enforces them too.
+
+mod tidy;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "cargo xtask", about = "imost project tasks")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Check the house rules (fast; no build).
+    Tidy,
+}
+
+fn main() -> anyhow::Result<()> {
+    match Cli::parse().command {
+        Command::Tidy => {
+            let problems = tidy::check(&tidy::workspace_root())?;
+            if problems.is_empty() {
+                println!("tidy: ok");
+                Ok(())
+            } else {
+                for problem in &problems {
+                    eprintln!("tidy: {problem}");
+                }
+                anyhow::bail!("{} house-rule violation(s)", problems.len())
+            }
+        }
+    }
+}

@@ -34,7 +34,30 @@ enum Command {
     },
     /// Print every registered plugin, per trait, sorted.
     List,
-    /// Render the built-in synthetic walk and run the embedded default variant on it.
+    /// Render a simulated walk (a walk file, or a built-in walk by name: five-scenes).
+    Sim {
+        /// The walk file (see sim/walks/), or the name of a built-in walk.
+        walk: String,
+        /// The walk folder to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Image width (the camera's intrinsics are scaled with it).
+        #[arg(long)]
+        width: Option<u32>,
+        /// Image height.
+        #[arg(long)]
+        height: Option<u32>,
+        /// Multiplies the number of frames per scene.
+        #[arg(long, default_value_t = 1.0)]
+        frames_scale: f64,
+        /// A folder of extra textures and their materials.toml (`cargo xtask fetch-textures`).
+        #[arg(long)]
+        textures: Option<PathBuf>,
+        /// Also write a contact sheet (frames and ground truth per scene) to this PNG.
+        #[arg(long)]
+        contact_sheet: Option<PathBuf>,
+    },
+    /// Render the built-in five-scene walk (scaled down) and run the embedded default variant on it.
     Demo {
         /// Output folder: the walk goes to <out>/walk, the results to <out>/run.
         #[arg(long, default_value = "demo-out")]
@@ -42,8 +65,8 @@ enum Command {
         /// A variant to run instead of the embedded default (configs/wvn.toml).
         #[arg(long)]
         config: Option<PathBuf>,
-        /// Multiplies the number of frames per scene.
-        #[arg(long, default_value_t = 1.0)]
+        /// Multiplies the number of frames per scene of the five-scene walk.
+        #[arg(long, default_value_t = 0.2)]
         frames_scale: f64,
         /// No progress bars.
         #[arg(long)]
@@ -77,10 +100,32 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
             }
             Ok(())
         }
-        Command::Demo { out, config, frames_scale, quiet } => {
-            if !(frames_scale.is_finite() && frames_scale > 0.0) {
-                anyhow::bail!("--frames-scale must be a positive number, found {frames_scale}");
+        Command::Sim { walk, out, width, height, frames_scale, textures, contact_sheet } => {
+            check_scale(frames_scale)?;
+            let path = Path::new(&walk);
+            let plan =
+                if path.is_file() { imost::sim::WalkPlan::read(path)? } else { imost::sim::builtin_walk(&walk)? };
+            let (w, h) = (width.unwrap_or(plan.camera.width), height.unwrap_or(plan.camera.height));
+            let plan = plan.scaled(w, h, frames_scale);
+            let started = std::time::Instant::now();
+            let summary = plan.render(&out, textures.as_deref())?;
+            let seconds = started.elapsed().as_secs_f64();
+            let frames = summary.train_frames + summary.test_frames;
+            println!(
+                "wrote {} ({} train + {} test frames, {w}×{h}) in {seconds:.1} s: {:.1} frames/s",
+                out.display(),
+                summary.train_frames,
+                summary.test_frames,
+                frames as f64 / seconds.max(1e-9)
+            );
+            if let Some(sheet) = contact_sheet {
+                imost::overlay::write_contact_sheet(&sheet, &Walk::open(&out)?, 3)?;
+                println!("contact sheet: {}", sheet.display());
             }
+            Ok(())
+        }
+        Command::Demo { out, config, frames_scale, quiet } => {
+            check_scale(frames_scale)?;
             let (text, origin) = match &config {
                 Some(path) => (
                     std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?,
@@ -93,10 +138,17 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
             if !quiet {
                 eprintln!("rendering the demo walk to {}", walk_dir.display());
             }
-            imost::sim::demo_walk(320, 240, frames_scale).render(&walk_dir)?;
+            imost::sim::builtin_walk("five-scenes")?.scaled(320, 240, frames_scale).render(&walk_dir, None)?;
             run_and_print(&parsed, &text, &walk_dir, &out.join("run"), quiet)
         }
     }
+}
+
+fn check_scale(frames_scale: f64) -> anyhow::Result<()> {
+    if !(frames_scale.is_finite() && frames_scale > 0.0) {
+        anyhow::bail!("--frames-scale must be a positive number, found {frames_scale}");
+    }
+    Ok(())
 }
 
 fn run_and_print(config: &PipelineConfig, text: &str, walk: &Path, out: &Path, quiet: bool) -> anyhow::Result<()> {

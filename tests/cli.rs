@@ -71,28 +71,28 @@ fn run_writes_metrics_events_weights_and_overlays() {
     ]);
     assert!(output.status.success(), "{}", stderr(&output));
     let stdout = String::from_utf8_lossy(&output.stdout);
-    assert!(stdout.contains("AUROC") && stdout.contains("garden"), "{stdout}");
+    assert!(stdout.contains("AUROC") && stdout.contains("gravel_road"), "{stdout}");
 
     let metrics: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("metrics.json")).unwrap()).unwrap();
     let auroc = metrics["overall"]["auroc"].as_f64().expect("an AUROC");
     assert!(auroc > 0.6, "the learner should rank path above surroundings on its own walk: AUROC {auroc}");
-    assert_eq!(metrics["per_scene"].as_array().unwrap().len(), 3);
+    assert_eq!(metrics["per_scene"].as_array().unwrap().len(), 5);
     assert!(metrics["memory"]["nodes"].as_u64().unwrap() > 0);
     let events = std::fs::read_to_string(out.join("events.jsonl")).unwrap();
     assert!(events.lines().count() >= metrics["memory"]["nodes"].as_u64().unwrap() as usize);
     assert!(out.join("learner.safetensors").is_file());
     assert!(out.join("config.toml").is_file());
     let overlays = std::fs::read_dir(out.join("overlays")).unwrap().count();
-    assert_eq!(overlays, 3 * 2, "two overlays per scene");
+    assert_eq!(overlays, 5 * 2, "two overlays per scene");
 }
 
 #[test]
 fn demo_renders_its_walk_and_runs_the_embedded_default() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("demo");
-    let output = imost(&["demo", "--out", out.to_str().unwrap(), "--frames-scale", "0.15", "--quiet"]);
+    let output = imost(&["demo", "--out", out.to_str().unwrap(), "--frames-scale", "0.03", "--quiet"]);
     assert!(output.status.success(), "{}", stderr(&output));
-    assert!(String::from_utf8_lossy(&output.stdout).contains("wvn on demo"));
+    assert!(String::from_utf8_lossy(&output.stdout).contains("wvn on five-scenes"));
     assert!(out.join("walk/walk.toml").is_file());
     assert!(out.join("run/metrics.json").is_file());
 }

@@ -32,8 +32,9 @@ fn same_config_and_walk_give_identical_numbers() {
         std::fs::read(dir.path().join("a/learner.safetensors")).unwrap(),
         std::fs::read(dir.path().join("b/learner.safetensors")).unwrap()
     );
-    // WVN's memory keeps nodes 0.2 m apart on a walk sampled every 0.15 m.
-    assert!(a.memory.nodes < a.stream.nodes_offered && a.memory.nodes > 0);
+    // Every frame with footprint supervision was offered to the memory.
+    assert_eq!(a.stream.nodes_offered + a.stream.frames_without_supervision, a.stream.train_frames);
+    assert!(a.memory.nodes > 0 && a.memory.nodes <= a.stream.nodes_offered);
     assert!(a.stream.learner_steps > 0 && a.stream.final_loss.is_some_and(f32::is_finite));
     // Footprint labels are sparse but exact: precision 1 against ground truth.
     let annotation = a.annotation.expect("the tiny walk has ground truth on train frames");

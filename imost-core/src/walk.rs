@@ -319,6 +319,8 @@ pub struct NewFrame<'a> {
     pub world_from_base: Pose,
     pub image: &'a RgbImage,
     pub mask: Option<&'a Mask>,
+    /// Write the image as JPEG at this quality (1–100) instead of PNG.
+    pub jpeg_quality: Option<u8>,
 }
 
 impl WalkWriter {
@@ -354,15 +356,30 @@ impl WalkWriter {
         Ok(Self { root: root.to_owned(), frames, next_index: 0 })
     }
 
-    /// Writes one frame's image (PNG), mask (PNG) and row.
+    /// Writes one frame's image (PNG, or JPEG when asked), mask (PNG) and row.
     pub fn write(&mut self, frame: &NewFrame<'_>) -> Result<()> {
         let index = self.next_index;
-        let image_rel = format!("images/{index:06}.png");
+        let image_rel = match frame.jpeg_quality {
+            Some(_) => format!("images/{index:06}.jpg"),
+            None => format!("images/{index:06}.png"),
+        };
         let image_path = self.root.join(&image_rel);
-        frame
-            .image
-            .save(&image_path)
-            .map_err(|e| Error::parse(&image_path, None, None, format!("cannot write image: {e}")))?;
+        let written = match frame.jpeg_quality {
+            Some(quality) => fs::File::create(&image_path).map_err(|e| Error::io(&image_path, e)).and_then(|file| {
+                let mut encoder = image::codecs::jpeg::JpegEncoder::new_with_quality(
+                    std::io::BufWriter::new(file),
+                    quality.clamp(1, 100),
+                );
+                encoder
+                    .encode_image(frame.image)
+                    .map_err(|e| Error::parse(&image_path, None, None, format!("cannot write image: {e}")))
+            }),
+            None => frame
+                .image
+                .save(&image_path)
+                .map_err(|e| Error::parse(&image_path, None, None, format!("cannot write image: {e}"))),
+        };
+        written?;
         let mask_rel = match frame.mask {
             Some(mask) => {
                 let rel = format!("masks/{index:06}.png");
@@ -438,6 +455,7 @@ mod tests {
                     world_from_base: pose_from_parts([k as f64 * 0.3, 0.1, 0.45], [0.0, 0.0, 0.6, 0.8]).unwrap(),
                     image: &image,
                     mask: (k == 2).then_some(&mask),
+                    jpeg_quality: (k == 1).then_some(90),
                 })
                 .unwrap();
         }
@@ -457,6 +475,10 @@ mod tests {
         assert_eq!(test.world_from_base.translation.vector.x, 0.6);
         assert_eq!(walk.load_mask(test).unwrap().unwrap().count(Label::Traversable), 12);
         assert_eq!(walk.load_image(test).unwrap().get_pixel(3, 2).0, [10, 20, 30]);
+        // Frame 1 was written as JPEG: lossy, but close and of the right size.
+        assert_eq!(walk.frames[1].image, PathBuf::from("images/000001.jpg"));
+        let jpeg = walk.load_image(&walk.frames[1]).unwrap();
+        assert!(jpeg.pixels().all(|p| p.0.iter().zip([10u8, 20, 30]).all(|(a, b)| a.abs_diff(b) <= 8)));
     }
 
     fn rewrite_line(root: &Path, line: usize, f: impl Fn(&str) -> String) {
@@ -510,9 +532,9 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         write_tiny(dir.path());
         let walk = Walk::open(dir.path()).unwrap();
-        fs::write(dir.path().join("images/000001.png"), b"\x89PNG\r\n\x1a\nbroken").unwrap();
+        fs::write(dir.path().join("images/000001.jpg"), b"\xff\xd8\xff broken").unwrap();
         let message = walk.load_image(&walk.frames[1]).unwrap_err().to_string();
-        assert!(message.contains("000001.png") && message.contains("frames.csv line 3"), "{message}");
+        assert!(message.contains("000001.jpg") && message.contains("frames.csv line 3"), "{message}");
         RgbImage::new(5, 3).save(dir.path().join("images/000000.png")).unwrap();
         let message = walk.load_image(&walk.frames[0]).unwrap_err().to_string();
         assert!(message.contains("is 5×3, but walk.toml's camera is 4×3"), "{message}");

@@ -1,13 +1,55 @@
-//! Synthetic walks: a robot walks a path through procedurally textured ground, scene
-//! after scene, and the renderer writes an `imost-walk/1` folder whose ground truth is
-//! exact (it is rendered from the same true pose as the image).
+//! Simulated robot walks over textured ground with exact ground truth, written in the
+//! `imost-walk/1` format.
 //!
-//! This is the seed of the simulator: ground materials by region, a legged gait, test
-//! frames from a second, offset pass. Real photographic textures, obstacles and
-//! vegetation come later.
+//! A walk file lists scenes (built-in presets or scene files); each scene is a ground of
+//! materials by region (photographic and procedural textures, mip-mapped), boxes and
+//! bushes beside a spline path, its own light and sensor. The robot trots along the
+//! path; the image and the ground truth are rendered from its true pose, `frames.csv`
+//! gets its odometry (optionally drifting). Test frames come from a second pass off the
+//! centre line.
 
-pub mod material;
+pub mod library;
+pub mod noise;
+pub mod path;
 pub mod render;
-pub mod scene;
+pub mod spec;
+pub mod texture;
+pub mod walk;
+pub mod world;
 
-pub use scene::{SceneSpec, WalkSpec, demo_walk, render_walk};
+pub use spec::{SceneSpec, WalkFile};
+pub use walk::{WalkPlan, WalkSummary};
+
+/// The built-in scene presets, by name.
+pub const PRESETS: [(&str, &str); 5] = [
+    ("indoor", include_str!("../scenes/indoor.toml")),
+    ("street", include_str!("../scenes/street.toml")),
+    ("park", include_str!("../scenes/park.toml")),
+    ("gravel_road", include_str!("../scenes/gravel_road.toml")),
+    ("brick_road", include_str!("../scenes/brick_road.toml")),
+];
+
+/// The built-in walks, by name.
+pub const WALKS: [(&str, &str); 1] = [("five-scenes", include_str!("../walks/five-scenes.toml"))];
+
+/// A built-in scene preset.
+pub fn preset(name: &str) -> Result<SceneSpec, String> {
+    let (_, text) = PRESETS
+        .iter()
+        .find(|(n, _)| *n == name)
+        .ok_or_else(|| format!("unknown scene preset `{name}`; presets: {}", PRESETS.map(|(n, _)| n).join(", ")))?;
+    toml::from_str(text).map_err(|e| format!("preset `{name}`: {e}"))
+}
+
+/// A built-in walk (`five-scenes`), resolved.
+pub fn builtin_walk(name: &str) -> imost_core::Result<WalkPlan> {
+    let (_, text) = WALKS.iter().find(|(n, _)| *n == name).ok_or_else(|| {
+        imost_core::Error::InvalidInput(format!(
+            "unknown built-in walk `{name}`; built-in walks: {}",
+            WALKS.map(|(n, _)| n).join(", ")
+        ))
+    })?;
+    let file: WalkFile =
+        toml::from_str(text).map_err(|e| imost_core::Error::InvalidInput(format!("built-in walk `{name}`: {e}")))?;
+    WalkPlan::from_file(&file, std::path::Path::new("."))
+}

@@ -7,10 +7,15 @@ use std::path::{Path, PathBuf};
 // The plugin crates must be linked into every test binary for their registrations.
 use imost as _;
 
-/// Renders a tiny three-scene walk (80×60, a few frames per scene) into `dir`.
+/// Renders the five-scene walk at 80×60 with a tenth of its frames (82 train, 2 test
+/// per scene) into `dir`.
 pub fn tiny_walk(dir: &Path) -> PathBuf {
     let walk = dir.join("walk");
-    imost::sim::demo_walk(80, 60, 0.25).render(&walk).expect("the tiny walk renders");
+    imost::sim::builtin_walk("five-scenes")
+        .expect("the built-in walk resolves")
+        .scaled(80, 60, 0.1)
+        .render(&walk, None)
+        .expect("the tiny walk renders");
     walk
 }
 

@@ -3,7 +3,9 @@
 //! - `tidy`: the house rules that a compiler does not check (imost-core depends on no
 //!   backend, every source file opens with a `//!` line, every crate uses the workspace
 //!   lints). The same checks run as a `#[test]`, so `cargo test` enforces them too.
+//! - `fetch-textures`: the richer ground textures (Debian's extremetuxracer-data).
 
+mod textures;
 mod tidy;
 
 use clap::{Parser, Subcommand};
@@ -19,10 +21,17 @@ struct Cli {
 enum Command {
     /// Check the house rules (fast; no build).
     Tidy,
+    /// Fetch the richer texture set with apt (never committed).
+    FetchTextures {
+        /// Where to put the textures, their licence and materials.toml.
+        #[arg(long, default_value = "textures-fetched/etr")]
+        out: std::path::PathBuf,
+    },
 }
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
+        Command::FetchTextures { out } => textures::fetch(&out),
         Command::Tidy => {
             let problems = tidy::check(&tidy::workspace_root())?;
             if problems.is_empty() {

@@ -1,0 +1,353 @@
+//! A whole walk: scenes in sequence, the robot's gait along each path, odometry with
+//! optional drift, and the `imost-walk/1` folder written frame by frame.
+
+use std::f64::consts::PI;
+use std::path::{Path, PathBuf};
+
+use imost_core::geometry::PinholeCamera;
+use imost_core::init::rng_for;
+use imost_core::walk::{NewFrame, Split, WalkMeta, WalkWriter};
+use imost_core::{Error, Pose, Result};
+use nalgebra::{Translation3, UnitQuaternion, Vector3};
+use rand::Rng;
+
+use crate::library::Library;
+use crate::render::render_frame;
+use crate::spec::{CameraSpec, OdometrySpec, SceneSpec, WalkFile};
+use crate::world::World;
+
+/// Scenes are laid out this far apart along x, so the trajectory jumps between them
+/// (which ends the footprint look-ahead).
+pub const SCENE_SPACING_M: f64 = 10_000.0;
+/// Base height above the ground; the foot centre is this far below the base.
+pub const BASE_HEIGHT_M: f64 = 0.45;
+/// Stride length of the trot: the gait's period, metres.
+const STRIDE_M: f64 = 0.6;
+
+/// A walk ready to render: resolved scenes with their frame counts.
+#[derive(Debug, Clone)]
+pub struct WalkPlan {
+    pub name: String,
+    pub seed: u32,
+    pub camera: CameraSpec,
+    pub odometry: OdometrySpec,
+    pub scenes: Vec<(SceneSpec, usize, usize)>,
+}
+
+impl WalkPlan {
+    /// Resolves a walk file's scenes (`preset` or `file`, relative to `base_dir`).
+    pub fn from_file(file: &WalkFile, base_dir: &Path) -> Result<Self> {
+        let mut scenes = Vec::new();
+        for (i, entry) in file.scenes.iter().enumerate() {
+            let spec = match (&entry.preset, &entry.file) {
+                (Some(name), None) => {
+                    crate::preset(name).map_err(|m| Error::InvalidInput(format!("scenes[{i}]: {m}")))?
+                }
+                (None, Some(path)) => read_scene(&base_dir.join(path))?,
+                _ => return Err(Error::InvalidInput(format!("scenes[{i}]: give exactly one of `preset` and `file`"))),
+            };
+            if entry.train_frames < 2 {
+                return Err(Error::InvalidInput(format!(
+                    "scenes[{i}].train_frames: at least 2 are needed, found {}",
+                    entry.train_frames
+                )));
+            }
+            scenes.push((spec, entry.train_frames, entry.test_frames));
+        }
+        if scenes.is_empty() {
+            return Err(Error::InvalidInput("a walk needs at least one scene".into()));
+        }
+        Ok(Self {
+            name: file.name.clone(),
+            seed: file.seed,
+            camera: file.camera.clone(),
+            odometry: file.odometry.clone(),
+            scenes,
+        })
+    }
+
+    /// Reads a walk file.
+    pub fn read(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let file: WalkFile =
+            toml::from_str(&text).map_err(|e| Error::parse(path, None, None, e.to_string().trim_end()))?;
+        Self::from_file(&file, path.parent().unwrap_or_else(|| Path::new(".")))
+    }
+
+    /// The same walk at another resolution and with frame counts scaled (at least 2
+    /// train and 1 test frame per scene).
+    pub fn scaled(mut self, width: u32, height: u32, frames_scale: f64) -> Self {
+        self.camera = self.camera.resized(width, height);
+        for (_, train, test) in &mut self.scenes {
+            *train = ((*train as f64 * frames_scale).round() as usize).max(2);
+            *test = ((*test as f64 * frames_scale).round() as usize).max(1);
+        }
+        self
+    }
+
+    /// The walk's `walk.toml` content.
+    pub fn meta(&self) -> WalkMeta {
+        let c = &self.camera;
+        // Optical axes (x right, y down, z forward) on the base, pitched down.
+        let optical = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(0.5, -0.5, 0.5, -0.5));
+        let pitch = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), c.pitch_deg.to_radians());
+        WalkMeta {
+            name: self.name.clone(),
+            camera: PinholeCamera { width: c.width, height: c.height, fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy },
+            base_from_camera: Pose::from_parts(
+                Translation3::new(c.mount_m[0], c.mount_m[1], c.mount_m[2]),
+                pitch * optical,
+            ),
+            base_from_footprint: Pose::translation(0.0, 0.0, -BASE_HEIGHT_M),
+            footprint_width_m: 0.3,
+        }
+    }
+
+    /// Renders every frame and writes the walk to `out`, with `textures` (a fetched
+    /// texture folder) added to the built-in materials when given.
+    pub fn render(&self, out: &Path, textures: Option<&Path>) -> Result<WalkSummary> {
+        let mut library = Library::builtin()?;
+        if let Some(dir) = textures {
+            library = library.with_texture_dir(dir)?;
+        }
+        let worlds = self
+            .scenes
+            .iter()
+            .map(|(spec, _, _)| World::build(spec, &library).map_err(Error::InvalidInput))
+            .collect::<Result<Vec<_>>>()?;
+        let meta = self.meta();
+        let mut writer = WalkWriter::create(out, &meta)?;
+        let mut odometry = Odometry::new(&self.odometry, self.seed);
+        let (mut time_s, mut frame_seed) = (0.0, 0u32);
+        let mut summary = WalkSummary { root: out.to_owned(), train_frames: 0, test_frames: 0 };
+        for (index, (world, (_, train, test))) in worlds.iter().zip(&self.scenes).enumerate() {
+            let offset = Pose::translation(index as f64 * SCENE_SPACING_M, 0.0, 0.0);
+            let step = world.path.length() / *train as f64;
+            let jpeg = Some(world.spec.lighting.jpeg_quality).filter(|q| *q > 0);
+            let mut emit =
+                |writer: &mut WalkWriter, scene_from_base: Pose, written: Pose, split: Split, time_s: f64| {
+                    frame_seed += 1;
+                    let (image, mask) =
+                        render_frame(world, &meta.camera, &(scene_from_base * meta.base_from_camera), frame_seed);
+                    writer.write(&NewFrame {
+                        timestamp_s: time_s,
+                        split,
+                        scene: &world.spec.name,
+                        world_from_base: written,
+                        image: &image,
+                        mask: Some(&mask),
+                        jpeg_quality: jpeg,
+                    })
+                };
+            odometry.start_scene();
+            for k in 0..*train {
+                let s = k as f64 * step;
+                let truth = gait_pose(world, s, 0.0, 0.0);
+                let written = odometry.observe(&(offset * truth));
+                emit(&mut writer, truth, written, Split::Train, time_s)?;
+                time_s += 0.1;
+            }
+            // The second pass: off the centre line and yawed, never on a train pose.
+            for k in 0..*test {
+                let s = (k as f64 + 0.5) / *test as f64 * world.path.length();
+                let side = if k % 2 == 0 { 1.0 } else { -1.0 };
+                let pose = gait_pose(world, s, 0.3 * side, 0.15 * side);
+                emit(&mut writer, pose, offset * pose, Split::Test, time_s)?;
+                time_s += 0.1;
+            }
+            summary.train_frames += train;
+            summary.test_frames += test;
+            time_s += 5.0;
+        }
+        writer.finish()?;
+        Ok(summary)
+    }
+}
+
+/// What was written.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WalkSummary {
+    pub root: PathBuf,
+    pub train_frames: usize,
+    pub test_frames: usize,
+}
+
+fn read_scene(path: &Path) -> Result<SceneSpec> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    toml::from_str(&text).map_err(|e| Error::parse(path, None, None, e.to_string().trim_end()))
+}
+
+/// The true base pose (scene coordinates) at path length `s`, `lateral_m` off the
+/// centre line and yawed by `yaw_offset`: a trot bobs the base twice per stride and
+/// rocks it in pitch and roll.
+fn gait_pose(world: &World, s: f64, lateral_m: f64, yaw_offset: f64) -> Pose {
+    let ([x, y], heading) = world.path.at(s);
+    let phase = s / STRIDE_M;
+    let bob = 0.012 * (4.0 * PI * phase).sin();
+    let pitch = 0.015 * (2.0 * PI * phase).cos();
+    let roll = 0.02 * (2.0 * PI * phase).sin();
+    Pose::from_parts(
+        Translation3::new(x - heading.sin() * lateral_m, y + heading.cos() * lateral_m, BASE_HEIGHT_M + bob),
+        UnitQuaternion::from_euler_angles(roll, pitch, heading + yaw_offset),
+    )
+}
+
+/// Dead reckoning from the true motion, with drift and noise that accumulate.
+struct Odometry {
+    spec: OdometrySpec,
+    rng: imost_core::init::SeededRng,
+    last_truth: Option<Pose>,
+    estimate: Pose,
+}
+
+impl Odometry {
+    fn new(spec: &OdometrySpec, seed: u32) -> Self {
+        Self {
+            spec: spec.clone(),
+            rng: rng_for(u64::from(seed), "sim.odometry"),
+            last_truth: None,
+            estimate: Pose::identity(),
+        }
+    }
+
+    /// A new recording: odometry restarts from the truth.
+    fn start_scene(&mut self) {
+        self.last_truth = None;
+    }
+
+    fn observe(&mut self, truth: &Pose) -> Pose {
+        let exact =
+            self.spec.yaw_drift_deg_per_m == 0.0 && self.spec.yaw_noise_deg == 0.0 && self.spec.step_noise_m == 0.0;
+        let Some(last) = self.last_truth.replace(*truth) else {
+            self.estimate = *truth;
+            return *truth;
+        };
+        if exact {
+            self.estimate = *truth;
+            return *truth;
+        }
+        let step = last.inverse() * truth;
+        let length = step.translation.vector.norm();
+        let yaw_error =
+            (self.spec.yaw_drift_deg_per_m * length + self.spec.yaw_noise_deg * self.gaussian()).to_radians();
+        let noise = Vector3::new(self.gaussian(), self.gaussian(), 0.0) * self.spec.step_noise_m;
+        let perturbed = Pose::from_parts(
+            Translation3::from(step.translation.vector + noise),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_error) * step.rotation,
+        );
+        self.estimate *= perturbed;
+        self.estimate
+    }
+
+    /// A standard normal draw (Box–Muller).
+    fn gaussian(&mut self) -> f64 {
+        let u1: f64 = self.rng.random_range(f64::EPSILON..1.0);
+        let u2: f64 = self.rng.random_range(0.0..1.0);
+        (-2.0 * u1.ln()).sqrt() * (2.0 * PI * u2).cos()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use imost_core::Label;
+    use imost_core::footprint::{FootprintParams, project_footprints};
+    use imost_core::walk::Walk;
+
+    fn small(frames_scale: f64) -> WalkPlan {
+        crate::builtin_walk("five-scenes").unwrap().scaled(96, 72, frames_scale)
+    }
+
+    #[test]
+    fn footprints_of_the_writers_own_poses_land_on_traversable_ground() {
+        let dir = tempfile::tempdir().unwrap();
+        let summary = small(0.3).render(dir.path(), None).unwrap();
+        let walk = Walk::open(dir.path()).unwrap();
+        assert_eq!(walk.train_frames().count(), summary.train_frames);
+        assert_eq!(walk.scenes(), vec!["park", "brick_road", "indoor", "street", "gravel_road"]);
+        let train: Vec<_> = walk.train_frames().collect();
+        let poses: Vec<Pose> = train.iter().map(|f| f.world_from_base).collect();
+        let params = FootprintParams { d_max_m: 3.0, footprint_width_m: walk.meta.footprint_width_m };
+        let mut checked = 0;
+        for (i, frame) in train.iter().enumerate() {
+            let truth = walk.load_mask(frame).unwrap().unwrap();
+            let prompts = project_footprints(
+                &walk.meta.camera,
+                &walk.meta.base_from_camera,
+                &walk.meta.base_from_footprint,
+                &poses,
+                i,
+                &params,
+            );
+            for p in &prompts.points {
+                assert_eq!(
+                    truth.get(p.x as usize, p.y as usize),
+                    Label::Traversable,
+                    "frame {i} ({}) point {p:?}",
+                    frame.scene
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked > 2 * train.len(), "only {checked} footprint points checked over {} frames", train.len());
+        // Every frame sees both traversable and non-traversable ground.
+        for frame in walk.test_frames() {
+            let truth = walk.load_mask(frame).unwrap().unwrap();
+            assert!(truth.count(Label::Traversable) > 0 && truth.count(Label::NotTraversable) > 0, "{}", frame.scene);
+        }
+    }
+
+    #[test]
+    fn same_file_gives_byte_identical_walks() {
+        let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+        let plan = small(0.02);
+        plan.render(a.path(), None).unwrap();
+        plan.render(b.path(), None).unwrap();
+        let walk = Walk::open(a.path()).unwrap();
+        let mut names = vec!["walk.toml".to_owned(), "frames.csv".to_owned()];
+        for frame in &walk.frames {
+            names.push(frame.image.display().to_string());
+            names.extend(frame.mask.as_ref().map(|m| m.display().to_string()));
+        }
+        assert!(names.iter().any(|n| n.ends_with(".jpg")), "the street scene is JPEG");
+        for name in names {
+            assert_eq!(
+                std::fs::read(a.path().join(&name)).unwrap(),
+                std::fs::read(b.path().join(&name)).unwrap(),
+                "{name}"
+            );
+        }
+    }
+
+    #[test]
+    fn drifting_odometry_is_written_while_the_truth_renders() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut plan = small(0.02);
+        plan.odometry.yaw_drift_deg_per_m = 2.0;
+        plan.render(dir.path(), None).unwrap();
+        let drifted = Walk::open(dir.path()).unwrap();
+        let exact_dir = tempfile::tempdir().unwrap();
+        small(0.02).render(exact_dir.path(), None).unwrap();
+        let exact = Walk::open(exact_dir.path()).unwrap();
+        let (a, b) = (drifted.frames[4].world_from_base, exact.frames[4].world_from_base);
+        assert!((a.translation.vector - b.translation.vector).norm() > 1e-3, "the pose drifted");
+        // The first frame of a scene restarts from the truth, and the images are the same.
+        assert_eq!(drifted.frames[0].world_from_base, exact.frames[0].world_from_base);
+        assert_eq!(
+            std::fs::read(dir.path().join("images/000004.png")).unwrap(),
+            std::fs::read(exact_dir.path().join("images/000004.png")).unwrap()
+        );
+    }
+
+    #[test]
+    fn presets_parse_and_bad_walk_files_are_refused() {
+        for (name, _) in crate::PRESETS {
+            let spec = crate::preset(name).unwrap();
+            World::build(&spec, &Library::builtin().unwrap()).unwrap();
+        }
+        assert!(crate::preset("moon").unwrap_err().contains("presets: indoor"));
+        let file: WalkFile =
+            toml::from_str("name = \"x\"\n[[scenes]]\npreset = \"park\"\ntrain_frames = 1\ntest_frames = 1\n").unwrap();
+        assert!(WalkPlan::from_file(&file, Path::new(".")).unwrap_err().to_string().contains("train_frames"));
+    }
+}

@@ -16,6 +16,7 @@ pub use imost_annotators as annotators;
 pub use imost_candle as candle;
 pub use imost_extractors as extractors;
 pub use imost_memories as memories;
+pub use imost_memory_reservoir as memory_reservoir;
 pub use imost_sim as sim;
 
 /// The configuration `imost demo` runs when none is given: `configs/wvn.toml`.

@@ -48,6 +48,8 @@ fn list_shows_every_plugin_sorted_per_trait() {
             "  footprint",
             "Memory",
             "  fifo",
+            "  idm",
+            "  reservoir",
             "  wvn_unbounded",
             "Learner",
             "  wvn_mlp"
@@ -117,7 +119,7 @@ fn misspelt_kind_or_field_names_the_key_and_the_choices() {
     let config = write_config(dir.path(), "configs/wvn-fifo.toml", |t| t.replace("kind = \"fifo\"", "kind = \"fifi\""));
     let message = assert_clean_failure(&run_with(&config, &walk, &out));
     assert!(message.contains("edited.toml: `memory.kind`: unknown memory kind `fifi`"), "{message}");
-    assert!(message.contains("registered kinds: fifo, wvn_unbounded"), "{message}");
+    assert!(message.contains("registered kinds: fifo, idm, reservoir, wvn_unbounded"), "{message}");
 
     let config = write_config(dir.path(), "configs/wvn-fifo.toml", |t| t.replace("capacity = 150", "capacitty = 150"));
     let message = assert_clean_failure(&run_with(&config, &walk, &out));

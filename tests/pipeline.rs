@@ -61,6 +61,8 @@ fn registry_lists_every_plugin_and_agrees_with_typetag() {
             (Family::Extractor, "lab_texture"),
             (Family::Annotator, "footprint"),
             (Family::Memory, "fifo"),
+            (Family::Memory, "idm"),
+            (Family::Memory, "reservoir"),
             (Family::Memory, "wvn_unbounded"),
             (Family::Learner, "wvn_mlp"),
         ]

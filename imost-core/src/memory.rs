@@ -1,7 +1,10 @@
 //! The `Memory` contract: where image nodes live between the stream and the learner.
 
+use std::path::Path;
+
 use rand::RngCore;
 
+use crate::error::Result;
 use crate::node::{ImageNode, NodeId};
 
 /// What one insert did, so every decision of a memory can be logged and explained.
@@ -17,6 +20,8 @@ pub enum MemoryEvent {
     Evicted { node: NodeId, cluster: usize },
     /// The node was not stored.
     Dropped { node: NodeId, reason: String },
+    /// Cluster `from` was merged into cluster `into` (its id is retired).
+    Merged { from: usize, into: usize, distance: f64 },
 }
 
 /// One cluster of a memory, as shown in the cluster table.
@@ -74,6 +79,9 @@ impl ClusterSummary {
 ///     fn len(&self) -> usize { self.0.iter().count() }
 ///     fn clusters(&self) -> Vec<ClusterSummary> { vec![ClusterSummary::of(0, self.0.iter())] }
 ///     fn memory_bytes(&self) -> usize { self.0.as_ref().map_or(0, ImageNode::bytes) }
+///     fn sampling_distribution(&self) -> Vec<(NodeId, f64)> { self.0.iter().map(|n| (n.id, 1.0)).collect() }
+///     fn save(&self, _: &std::path::Path) -> imost_core::Result<()> { Ok(()) }
+///     fn load(&mut self, _: &std::path::Path) -> imost_core::Result<()> { Ok(()) }
 /// }
 /// let memory = Newest::default();
 /// assert_eq!(memory.len(), 0);
@@ -102,4 +110,16 @@ pub trait Memory: Send {
 
     /// Bytes held by the stored nodes and the policy's own state.
     fn memory_bytes(&self) -> usize;
+
+    /// The probability with which one draw of [`sample`](Memory::sample) returns each
+    /// stored node, by node id; it sums to 1 (empty when the memory is). The
+    /// conformance suite checks `sample` against it.
+    fn sampling_distribution(&self) -> Vec<(NodeId, f64)>;
+
+    /// Writes the memory's whole state (nodes, clusters, losses) to `path`.
+    fn save(&self, path: &Path) -> Result<()>;
+
+    /// Restores a state written by [`save`](Memory::save) of the same kind of memory;
+    /// afterwards the memory behaves exactly as the saved one did.
+    fn load(&mut self, path: &Path) -> Result<()>;
 }

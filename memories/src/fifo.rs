@@ -36,7 +36,7 @@ imost_core::register_plugin!(
 );
 
 /// The newest nodes up to a capacity; one cluster (id 0).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Fifo {
     capacity: usize,
     nodes: VecDeque<ImageNode>,
@@ -78,6 +78,28 @@ impl Memory for Fifo {
 
     fn memory_bytes(&self) -> usize {
         self.nodes.iter().map(ImageNode::bytes).sum()
+    }
+
+    fn sampling_distribution(&self) -> Vec<(NodeId, f64)> {
+        crate::uniform_distribution(self.nodes.iter())
+    }
+
+    fn save(&self, path: &std::path::Path) -> imost_core::Result<()> {
+        crate::save_state(path, "fifo", self)
+    }
+
+    fn load(&mut self, path: &std::path::Path) -> imost_core::Result<()> {
+        let loaded: Self = crate::load_state(path, "fifo")?;
+        if loaded.capacity != self.capacity {
+            return Err(imost_core::Error::parse(
+                path,
+                None,
+                Some("capacity"),
+                format!("the saved memory has capacity {}, this one {}", loaded.capacity, self.capacity),
+            ));
+        }
+        *self = loaded;
+        Ok(())
     }
 }
 

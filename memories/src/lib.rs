@@ -1,16 +1,53 @@
-//! Backend-free replay memories: the paper's baselines (FIFO, WVN's unbounded graph).
+//! Backend-free replay memories: the paper's incremental dynamic memory (IDM) and its
+//! baselines (FIFO, WVN's unbounded graph).
 //!
 //! Each memory is a [`Memory`](imost_core::Memory) built from a typetag config and
-//! registered for `imost list`.
+//! registered for `imost list`; [`conformance`] is the suite every memory must pass.
 
+pub mod conformance;
+pub mod divergence;
 pub mod fifo;
+pub mod idm;
 pub mod wvn;
 
 pub use fifo::{Fifo, FifoConfig};
+pub use idm::{Idm, IdmConfig};
 pub use wvn::{WvnUnbounded, WvnUnboundedConfig};
 
-use imost_core::ImageNode;
+use std::path::Path;
+
+use imost_core::{Error, ImageNode, NodeId, Result};
 use rand::{Rng, RngCore};
+
+/// Uniform probabilities over `nodes`, the baselines' sampling distribution.
+fn uniform_distribution<'a>(nodes: impl ExactSizeIterator<Item = &'a ImageNode>) -> Vec<(NodeId, f64)> {
+    let p = 1.0 / nodes.len().max(1) as f64;
+    nodes.map(|n| (n.id, p)).collect()
+}
+
+/// Writes a memory's state as JSON tagged with its kind and format version.
+pub fn save_state<T: serde::Serialize>(path: &Path, kind: &str, state: &T) -> Result<()> {
+    let document = serde_json::json!({ "kind": kind, "version": 1, "state": state });
+    let text = serde_json::to_vec(&document)
+        .map_err(|e| Error::InvalidInput(format!("cannot encode the {kind} memory: {e}")))?;
+    std::fs::write(path, text).map_err(|e| Error::io(path, e))
+}
+
+/// Reads a state written by [`save_state`], refusing another kind or version.
+pub fn load_state<T: serde::de::DeserializeOwned>(path: &Path, kind: &str) -> Result<T> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let fail = |m: String| Error::parse(path, None, None, m);
+    let document: serde_json::Value =
+        serde_json::from_slice(&bytes).map_err(|e| fail(format!("not a memory state: {e}")))?;
+    let found = document.get("kind").and_then(|k| k.as_str()).unwrap_or("?");
+    if found != kind {
+        return Err(fail(format!("holds a `{found}` memory, expected `{kind}`")));
+    }
+    if document.get("version").and_then(|v| v.as_u64()) != Some(1) {
+        return Err(fail("unsupported memory state version, expected 1".into()));
+    }
+    serde_json::from_value(document["state"].clone()).map_err(|e| fail(format!("malformed {kind} state: {e}")))
+}
 
 /// Uniform draw of `count` nodes with replacement, the baselines' sampling policy.
 fn sample_uniform<'a>(

@@ -35,7 +35,7 @@ imost_core::register_plugin!(
 );
 
 /// Keeps every node spaced far enough along the path; one cluster (id 0).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct WvnUnbounded {
     min_spacing_m: f64,
     nodes: Vec<ImageNode>,
@@ -79,6 +79,28 @@ impl Memory for WvnUnbounded {
 
     fn memory_bytes(&self) -> usize {
         self.nodes.iter().map(ImageNode::bytes).sum()
+    }
+
+    fn sampling_distribution(&self) -> Vec<(NodeId, f64)> {
+        crate::uniform_distribution(self.nodes.iter())
+    }
+
+    fn save(&self, path: &std::path::Path) -> imost_core::Result<()> {
+        crate::save_state(path, "wvn_unbounded", self)
+    }
+
+    fn load(&mut self, path: &std::path::Path) -> imost_core::Result<()> {
+        let loaded: Self = crate::load_state(path, "wvn_unbounded")?;
+        if loaded.min_spacing_m != self.min_spacing_m {
+            return Err(imost_core::Error::parse(
+                path,
+                None,
+                Some("min_spacing_m"),
+                format!("the saved memory has min_spacing_m {}, this one {}", loaded.min_spacing_m, self.min_spacing_m),
+            ));
+        }
+        *self = loaded;
+        Ok(())
     }
 }
 

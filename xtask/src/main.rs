@@ -4,6 +4,7 @@
 //!   backend, every source file opens with a `//!` line, every crate uses the workspace
 //!   lints). The same checks run as a `#[test]`, so `cargo test` enforces them too.
 //! - `fetch-textures`: the richer ground textures (Debian's extremetuxracer-data).
+//! - `bench memories`: IDM insert and sample cost against clusters and channels.
 
 mod textures;
 mod tidy;
@@ -21,6 +22,12 @@ struct Cli {
 enum Command {
     /// Check the house rules (fast; no build).
     Tidy,
+    /// Run a benchmark: `memories` (IDM insert and sample against k and d).
+    Bench {
+        /// Which benchmark.
+        #[arg(value_parser = ["memories"])]
+        which: String,
+    },
     /// Fetch the richer texture set with apt (never committed).
     FetchTextures {
         /// Where to put the textures, their licence and materials.toml.
@@ -32,6 +39,17 @@ enum Command {
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::FetchTextures { out } => textures::fetch(&out),
+        Command::Bench { which } => {
+            // One benchmark so far; the value parser refuses any other name.
+            let (package, bench) = ("imost-memories", "idm");
+            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
+            let status = std::process::Command::new(cargo)
+                .current_dir(tidy::workspace_root())
+                .args(["bench", "-p", package, "--bench", bench])
+                .status()?;
+            anyhow::ensure!(status.success(), "the {which} benchmark failed ({status})");
+            Ok(())
+        }
         Command::Tidy => {
             let problems = tidy::check(&tidy::workspace_root())?;
             if problems.is_empty() {

@@ -4,7 +4,7 @@
 //!   backend, every source file opens with a `//!` line, every crate uses the workspace
 //!   lints). The same checks run as a `#[test]`, so `cargo test` enforces them too.
 //! - `fetch-textures`: the richer ground textures (Debian's extremetuxracer-data).
-//! - `bench memories`: IDM insert and sample cost against clusters and channels.
+//! - `bench memories|sim`: IDM insert and sample cost; simulator render speed.
 
 mod textures;
 mod tidy;
@@ -22,10 +22,10 @@ struct Cli {
 enum Command {
     /// Check the house rules (fast; no build).
     Tidy,
-    /// Run a benchmark: `memories` (IDM insert and sample against k and d).
+    /// Run a benchmark: `memories` (IDM insert and sample against k and d), `sim` (render speed).
     Bench {
         /// Which benchmark.
-        #[arg(value_parser = ["memories"])]
+        #[arg(value_parser = ["memories", "sim"])]
         which: String,
     },
     /// Fetch the richer texture set with apt (never committed).
@@ -40,8 +40,7 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::FetchTextures { out } => textures::fetch(&out),
         Command::Bench { which } => {
-            // One benchmark so far; the value parser refuses any other name.
-            let (package, bench) = ("imost-memories", "idm");
+            let (package, bench) = if which == "sim" { ("imost-sim", "render") } else { ("imost-memories", "idm") };
             let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
             let status = std::process::Command::new(cargo)
                 .current_dir(tidy::workspace_root())

@@ -52,6 +52,7 @@ fn list_shows_every_plugin_sorted_per_trait() {
             "  reservoir",
             "  wvn_unbounded",
             "Learner",
+            "  imost_vae",
             "  wvn_mlp"
         ]
     );

@@ -64,6 +64,7 @@ fn registry_lists_every_plugin_and_agrees_with_typetag() {
             (Family::Memory, "idm"),
             (Family::Memory, "reservoir"),
             (Family::Memory, "wvn_unbounded"),
+            (Family::Learner, "imost_vae"),
             (Family::Learner, "wvn_mlp"),
         ]
     );

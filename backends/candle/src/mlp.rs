@@ -1,5 +1,5 @@
 //! A stack of linear layers on candle, initialised from [`imost_core::init`] so every
-//! backend starts from the same parameters.
+//! backend starts from the same parameters, and weights files holding several stacks.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -11,13 +11,15 @@ use crate::Result;
 /// Linear layers with ReLU between them (none after the last).
 #[derive(Debug)]
 pub struct Mlp {
+    /// Prefix of its tensors' names in a weights file.
+    name: String,
     /// (weight out×in, bias out) per layer.
     layers: Vec<(Var, Var)>,
 }
 
 impl Mlp {
-    /// Builds the layers from seeded initial values.
-    pub fn new(init: &[imost_core::init::LinearInit], device: &Device) -> Result<Self> {
+    /// Builds the layers from seeded initial values; `name` prefixes the tensor names.
+    pub fn new(name: &str, init: &[imost_core::init::LinearInit], device: &Device) -> Result<Self> {
         let layers = init
             .iter()
             .map(|l| {
@@ -27,7 +29,7 @@ impl Mlp {
                 ))
             })
             .collect::<Result<_>>()?;
-        Ok(Self { layers })
+        Ok(Self { name: name.to_owned(), layers })
     }
 
     /// Every trainable variable, for the optimiser.
@@ -47,51 +49,49 @@ impl Mlp {
         Ok(h)
     }
 
-    fn named(&self) -> HashMap<String, Tensor> {
-        let mut out = HashMap::new();
+    /// Its variables by tensor name (`{name}.layer{i}.weight`, `.bias`).
+    fn named(&self) -> Vec<(String, &Var)> {
+        let mut out = Vec::new();
         for (i, (w, b)) in self.layers.iter().enumerate() {
-            out.insert(format!("layer{i}.weight"), w.as_tensor().clone());
-            out.insert(format!("layer{i}.bias"), b.as_tensor().clone());
+            out.push((format!("{}.layer{i}.weight", self.name), w));
+            out.push((format!("{}.layer{i}.bias", self.name), b));
         }
         out
     }
+}
 
-    /// Writes the weights as safetensors.
-    pub fn save(&self, path: &Path) -> imost_core::Result<()> {
-        candle_core::safetensors::save(&self.named(), path).map_err(|e| imost_core::Error::Parse {
-            path: path.to_owned(),
-            line: None,
-            column: None,
-            message: format!("cannot write weights: {e}"),
-        })
-    }
+/// Writes the weights of `mlps` to one safetensors file.
+pub fn save(mlps: &[&Mlp], path: &Path) -> imost_core::Result<()> {
+    let tensors: HashMap<String, Tensor> =
+        mlps.iter().flat_map(|m| m.named()).map(|(name, var)| (name, var.as_tensor().clone())).collect();
+    candle_core::safetensors::save(&tensors, path).map_err(|e| imost_core::Error::Parse {
+        path: path.to_owned(),
+        line: None,
+        column: None,
+        message: format!("cannot write weights: {e}"),
+    })
+}
 
-    /// Restores weights written by [`save`](Self::save); refuses missing tensors and
-    /// tensors of another shape, leaving the current weights untouched.
-    pub fn load(&self, path: &Path, device: &Device) -> imost_core::Result<()> {
-        let fail =
-            |message: String| imost_core::Error::Parse { path: path.to_owned(), line: None, column: None, message };
-        let tensors =
-            candle_core::safetensors::load(path, device).map_err(|e| fail(format!("cannot read weights: {e}")))?;
-        let mut staged = Vec::new();
-        for (name, current) in self.named() {
-            let loaded = tensors.get(&name).ok_or_else(|| fail(format!("tensor `{name}` is missing")))?;
-            if loaded.dims() != current.dims() || loaded.dtype() != DType::F32 {
-                return Err(imost_core::Error::shape(
-                    format!("{} tensor `{name}`", path.display()),
-                    format!("{:?} f32", current.dims()),
-                    format!("{:?} {:?}", loaded.dims(), loaded.dtype()),
-                ));
-            }
-            staged.push((name, loaded.clone()));
+/// Restores weights written by [`save`]; refuses missing tensors and tensors of another
+/// shape, leaving the current weights untouched.
+pub fn load(mlps: &[&Mlp], path: &Path, device: &Device) -> imost_core::Result<()> {
+    let fail = |message: String| imost_core::Error::Parse { path: path.to_owned(), line: None, column: None, message };
+    let tensors =
+        candle_core::safetensors::load(path, device).map_err(|e| fail(format!("cannot read weights: {e}")))?;
+    let mut staged = Vec::new();
+    for (name, var) in mlps.iter().flat_map(|m| m.named()) {
+        let loaded = tensors.get(&name).ok_or_else(|| fail(format!("tensor `{name}` is missing")))?;
+        if loaded.dims() != var.as_tensor().dims() || loaded.dtype() != DType::F32 {
+            return Err(imost_core::Error::shape(
+                format!("{} tensor `{name}`", path.display()),
+                format!("{:?} f32", var.as_tensor().dims()),
+                format!("{:?} {:?}", loaded.dims(), loaded.dtype()),
+            ));
         }
-        for (i, (w, b)) in self.layers.iter().enumerate() {
-            for (var, name) in [(w, format!("layer{i}.weight")), (b, format!("layer{i}.bias"))] {
-                if let Some((_, t)) = staged.iter().find(|(n, _)| *n == name) {
-                    var.set(t).map_err(|e| fail(format!("cannot set `{name}`: {e}")))?;
-                }
-            }
-        }
-        Ok(())
+        staged.push((var, loaded.clone(), name));
     }
+    for (var, tensor, name) in staged {
+        var.set(&tensor).map_err(|e| fail(format!("cannot set `{name}`: {e}")))?;
+    }
+    Ok(())
 }

@@ -16,6 +16,7 @@ use imost_core::{ConfigError, FeatureMap, ImageNode, Label, Learner, ScoreMap, T
 use rand::RngCore;
 
 use crate::Result;
+use crate::batch::PixelBatch;
 use crate::mlp::Mlp;
 
 /// `kind = "wvn_mlp"`.
@@ -95,7 +96,7 @@ impl WvnMlp {
         let mut widths = vec![inputs];
         widths.extend(&config.hidden);
         widths.push(1 + inputs);
-        let mlp = Mlp::new(&imost_core::init::mlp(seed, "learner.wvn_mlp", &widths), &device)?;
+        let mlp = Mlp::new("mlp", &imost_core::init::mlp(seed, "learner.wvn_mlp", &widths), &device)?;
         let optimiser =
             AdamW::new(mlp.vars(), ParamsAdamW { lr: config.learning_rate, weight_decay: 0.0, ..Default::default() })?;
         Ok(Self { config, inputs, mlp, optimiser, device })
@@ -132,37 +133,12 @@ impl WvnMlp {
 
     fn step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> Result<TrainReport> {
         let d = self.inputs;
-        let mut x = Vec::new();
-        let mut target = Vec::new();
-        let mut labelled = Vec::new();
-        let mut positive = Vec::new();
-        let mut owner = Vec::new();
-        for (slot, node) in batch.iter().enumerate() {
-            self.check_input(&format!("node {}", node.id), node.samples.channels())?;
-            let samples = &node.samples;
-            let take = self.config.pixels_per_node.min(samples.len());
-            for row in rand::seq::index::sample(rng, samples.len(), take) {
-                let features = &samples.features()[row * d..(row + 1) * d];
-                if let Some(bad) = features.iter().find(|v| !v.is_finite()) {
-                    return Err(imost_core::Error::InvalidInput(format!(
-                        "node {} holds a non-finite feature {bad}",
-                        node.id
-                    ))
-                    .into());
-                }
-                x.extend_from_slice(features);
-                let label = samples.labels()[row];
-                target.push(f32::from(u8::from(label == Label::Traversable)));
-                labelled.push(label != Label::Unknown);
-                positive.push(label == Label::Traversable);
-                owner.push(slot);
-            }
-        }
-        let rows = target.len();
-        if rows == 0 {
-            return Err(imost_core::Error::InvalidInput("training batch holds no pixels".into()).into());
-        }
-        let x = Tensor::from_vec(x, (rows, d), &self.device)?;
+        let pixels = PixelBatch::draw(batch, d, self.config.pixels_per_node, rng)?;
+        let rows = pixels.rows();
+        let target = pixels.indicator(|l| l == Label::Traversable);
+        let positive: Vec<bool> = pixels.labels.iter().map(|&l| l == Label::Traversable).collect();
+        let labelled: Vec<bool> = pixels.labels.iter().map(|&l| l != Label::Unknown).collect();
+        let x = Tensor::from_slice(&pixels.features, (rows, d), &self.device)?;
         let out = self.mlp.forward(&x)?;
         let trav = candle_nn::ops::sigmoid(&out.narrow(1, 0, 1)?.squeeze(1)?)?;
         let reco_raw = reconstruction_error(&out, &x)?;
@@ -185,12 +161,11 @@ impl WvnMlp {
         let weights = Tensor::from_vec(weights, rows, &self.device)?;
         let target = Tensor::from_vec(target, rows, &self.device)?;
         let loss_trav = ((trav - &target)?.sqr()? * weights)?.mean_all()?;
-        let positive_mask =
-            Tensor::from_vec(positive.iter().map(|&p| f32::from(u8::from(p))).collect::<Vec<_>>(), rows, &self.device)?;
+        // The target is 1 exactly on the traversable rows: it masks the reconstruction too.
         let loss_reco = if positives.is_empty() {
             Tensor::zeros((), DType::F32, &self.device)?
         } else {
-            ((&reco_raw * &positive_mask)?.sum_all()? / positives.len() as f64)?
+            ((&reco_raw * &target)?.sum_all()? / positives.len() as f64)?
         };
         let loss = ((&loss_trav * f64::from(self.config.w_trav))? + (&loss_reco * f64::from(self.config.w_reco))?)?;
         let loss_value = loss.to_scalar::<f32>()?;
@@ -201,19 +176,7 @@ impl WvnMlp {
         }
         self.optimiser.backward_step(&loss)?;
 
-        let mut sums = vec![(0.0f64, 0usize); batch.len()];
-        for ((&r, &slot), &p) in reco_values.iter().zip(&owner).zip(&positive) {
-            if p {
-                sums[slot].0 += f64::from(r);
-                sums[slot].1 += 1;
-            }
-        }
-        let node_losses = batch
-            .iter()
-            .zip(sums)
-            .filter(|(_, (_, count))| *count > 0)
-            .map(|(node, (sum, count))| (node.id, (sum / count as f64) as f32))
-            .collect();
+        let node_losses = pixels.node_losses(batch, &reco_values);
         Ok(TrainReport {
             loss: loss_value,
             terms: vec![("trav", loss_trav.to_scalar::<f32>()?), ("reco", loss_reco.to_scalar::<f32>()?)],
@@ -257,53 +220,23 @@ impl Learner for WvnMlp {
     }
 
     fn save(&self, path: &Path) -> imost_core::Result<()> {
-        self.mlp.save(path)
+        crate::mlp::save(&[&self.mlp], path)
     }
 
     fn load(&mut self, path: &Path) -> imost_core::Result<()> {
-        self.mlp.load(path, &self.device)
+        crate::mlp::load(&[&self.mlp], path, &self.device)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use imost_core::Pose;
+    use crate::testing::{toy_node, two_pixel_map};
     use imost_core::init::rng_for;
-    use imost_core::node::{NodeStats, PixelSamples};
-
-    /// Two channels; traversable pixels near (1, 0), others near (0, 1).
-    fn toy_node(id: u64) -> ImageNode {
-        let mut rng = rng_for(id, "toy");
-        let mut features = Vec::new();
-        let mut labels = Vec::new();
-        for i in 0..200 {
-            let jitter = (rng.next_u32() % 1000) as f32 / 10_000.0;
-            if i % 2 == 0 {
-                features.extend([1.0 - jitter, jitter]);
-                labels.push(Label::Traversable);
-            } else {
-                features.extend([jitter, 1.0 - jitter]);
-                labels.push(if i % 4 == 1 { Label::NotTraversable } else { Label::Unknown });
-            }
-        }
-        ImageNode {
-            id,
-            scene: "toy".into(),
-            world_from_base: Pose::identity(),
-            travel_m: 0.0,
-            stats: NodeStats { mean: vec![1.0, 0.0], std: vec![0.03, 0.03], pixel_count: 100 },
-            samples: PixelSamples::new(2, features, labels).unwrap(),
-        }
-    }
+    use imost_core::node::PixelSamples;
 
     fn learner(seed: u64) -> WvnMlp {
         WvnMlp::new(WvnMlpConfig { learning_rate: 1e-2, ..Default::default() }, 2, seed).unwrap()
-    }
-
-    fn two_pixel_map() -> FeatureMap {
-        // Pixel 0 looks traversable, pixel 1 does not.
-        FeatureMap::new(2, 1, 2, vec![1.0, 0.0, 0.0, 1.0]).unwrap()
     }
 
     #[test]

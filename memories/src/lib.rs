@@ -20,7 +20,7 @@ use imost_core::{Error, ImageNode, NodeId, Result};
 use rand::{Rng, RngCore};
 
 /// Uniform probabilities over `nodes`, the baselines' sampling distribution.
-fn uniform_distribution<'a>(nodes: impl ExactSizeIterator<Item = &'a ImageNode>) -> Vec<(NodeId, f64)> {
+pub fn uniform_distribution<'a>(nodes: impl ExactSizeIterator<Item = &'a ImageNode>) -> Vec<(NodeId, f64)> {
     let p = 1.0 / nodes.len().max(1) as f64;
     nodes.map(|n| (n.id, p)).collect()
 }
@@ -50,7 +50,7 @@ pub fn load_state<T: serde::de::DeserializeOwned>(path: &Path, kind: &str) -> Re
 }
 
 /// Uniform draw of `count` nodes with replacement, the baselines' sampling policy.
-fn sample_uniform<'a>(
+pub fn sample_uniform<'a>(
     nodes: impl ExactSizeIterator<Item = &'a ImageNode> + Clone,
     count: usize,
     rng: &mut dyn RngCore,

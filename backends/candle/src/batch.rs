@@ -73,3 +73,34 @@ impl PixelBatch {
             .collect()
     }
 }
+
+/// Rows per forward pass at inference, to bound memory on large images.
+const INFERENCE_CHUNK: usize = 16_384;
+
+/// Runs `pass` over every pixel of `features` in chunks of rows (rows × d tensors) and
+/// concatenates its two per-row outputs (traversability, reconstruction error); refuses
+/// maps of the wrong width and non-finite features first.
+pub(crate) fn infer_chunked(
+    features: &imost_core::FeatureMap,
+    d: usize,
+    device: &candle_core::Device,
+    pass: impl Fn(&candle_core::Tensor) -> crate::Result<(Vec<f32>, Vec<f32>)>,
+) -> crate::Result<(Vec<f32>, Vec<f32>)> {
+    if features.channels() != d {
+        return Err(
+            Error::shape("feature map", format!("{d} channels"), format!("{} channels", features.channels())).into()
+        );
+    }
+    features.check_finite()?;
+    let rows = features.to_pixel_major();
+    let n = features.pixel_count();
+    let (mut trav, mut reco) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    for start in (0..n).step_by(INFERENCE_CHUNK) {
+        let end = (start + INFERENCE_CHUNK).min(n);
+        let x = candle_core::Tensor::from_slice(&rows[start * d..end * d], (end - start, d), device)?;
+        let (t, r) = pass(&x)?;
+        trav.extend(t);
+        reco.extend(r);
+    }
+    Ok((trav, reco))
+}

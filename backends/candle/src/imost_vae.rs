@@ -97,8 +97,6 @@ imost_core::register_plugin!(
     "the paper's VAE + MLP head: reconstruction on traversable pixels, BCE on labelled ones, KL(Z‖enc(dec(Z)))"
 );
 
-/// Rows per forward pass at inference.
-const INFERENCE_CHUNK: usize = 16_384;
 /// Log-variances are clamped to ±this, so exp() stays finite.
 const LOGVAR_LIMIT: f64 = 8.0;
 
@@ -142,26 +140,12 @@ impl ImostVae {
     }
 
     fn infer(&self, features: &FeatureMap) -> Result<(Vec<f32>, Vec<f32>)> {
-        if features.channels() != self.inputs {
-            return Err(imost_core::Error::shape(
-                "feature map",
-                format!("{} channels", self.inputs),
-                format!("{} channels", features.channels()),
-            )
-            .into());
-        }
-        features.check_finite()?;
-        let rows = features.to_pixel_major();
-        let (d, n) = (self.inputs, features.pixel_count());
-        let (mut trav, mut reco) = (Vec::with_capacity(n), Vec::with_capacity(n));
-        for start in (0..n).step_by(INFERENCE_CHUNK) {
-            let end = (start + INFERENCE_CHUNK).min(n);
-            let x = Tensor::from_slice(&rows[start * d..end * d], (end - start, d), &self.device)?;
-            let (mu, _) = self.encode(&x)?;
-            trav.extend(candle_nn::ops::sigmoid(&self.head.forward(&mu)?.squeeze(1)?)?.to_vec1::<f32>()?);
-            reco.extend((self.decoder.forward(&mu)? - &x)?.sqr()?.mean(D::Minus1)?.to_vec1::<f32>()?);
-        }
-        Ok((trav, reco))
+        crate::batch::infer_chunked(features, self.inputs, &self.device, |x| {
+            let (mu, _) = self.encode(x)?;
+            let trav = candle_nn::ops::sigmoid(&self.head.forward(&mu)?.squeeze(1)?)?.to_vec1::<f32>()?;
+            let reco = (self.decoder.forward(&mu)? - x)?.sqr()?.mean(D::Minus1)?.to_vec1::<f32>()?;
+            Ok((trav, reco))
+        })
     }
 
     fn step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> Result<TrainReport> {

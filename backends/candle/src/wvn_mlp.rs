@@ -76,9 +76,6 @@ imost_core::register_plugin!(
     "WVN's MLP d–256–32–(1+d): traversability + reconstruction with confidence-weighted negatives"
 );
 
-/// Rows per forward pass at inference, to bound memory on large images.
-const INFERENCE_CHUNK: usize = 16_384;
-
 /// WVN's MLP learner on candle.
 #[derive(Debug)]
 pub struct WvnMlp {
@@ -102,33 +99,13 @@ impl WvnMlp {
         Ok(Self { config, inputs, mlp, optimiser, device })
     }
 
-    fn check_input(&self, what: &str, channels: usize) -> imost_core::Result<()> {
-        if channels != self.inputs {
-            return Err(imost_core::Error::shape(
-                what,
-                format!("{} channels", self.inputs),
-                format!("{channels} channels"),
-            ));
-        }
-        Ok(())
-    }
-
     /// Runs the network over all pixels; returns (traversability, reconstruction error).
     fn infer(&self, features: &FeatureMap) -> Result<(Vec<f32>, Vec<f32>)> {
-        self.check_input("feature map", features.channels())?;
-        features.check_finite()?;
-        let rows = features.to_pixel_major();
-        let d = self.inputs;
-        let n = features.pixel_count();
-        let (mut trav, mut reco) = (Vec::with_capacity(n), Vec::with_capacity(n));
-        for start in (0..n).step_by(INFERENCE_CHUNK) {
-            let end = (start + INFERENCE_CHUNK).min(n);
-            let x = Tensor::from_slice(&rows[start * d..end * d], (end - start, d), &self.device)?;
-            let out = self.mlp.forward(&x)?;
-            trav.extend(candle_nn::ops::sigmoid(&out.narrow(1, 0, 1)?.squeeze(1)?)?.to_vec1::<f32>()?);
-            reco.extend(reconstruction_error(&out, &x)?.to_vec1::<f32>()?);
-        }
-        Ok((trav, reco))
+        crate::batch::infer_chunked(features, self.inputs, &self.device, |x| {
+            let out = self.mlp.forward(x)?;
+            let trav = candle_nn::ops::sigmoid(&out.narrow(1, 0, 1)?.squeeze(1)?)?.to_vec1::<f32>()?;
+            Ok((trav, reconstruction_error(&out, x)?.to_vec1::<f32>()?))
+        })
     }
 
     fn step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> Result<TrainReport> {

@@ -65,10 +65,7 @@ impl Memory for Reservoir {
     }
 
     fn sample(&self, count: usize, rng: &mut dyn RngCore) -> Vec<&ImageNode> {
-        if self.nodes.is_empty() {
-            return Vec::new();
-        }
-        (0..count).map(|_| &self.nodes[rng.random_range(0..self.nodes.len())]).collect()
+        imost_memories::sample_uniform(self.nodes.iter(), count, rng)
     }
 
     fn report_losses(&mut self, _: &[(NodeId, f32)]) {}
@@ -86,7 +83,7 @@ impl Memory for Reservoir {
     }
 
     fn sampling_distribution(&self) -> Vec<(NodeId, f64)> {
-        self.nodes.iter().map(|n| (n.id, 1.0 / self.nodes.len() as f64)).collect()
+        imost_memories::uniform_distribution(self.nodes.iter())
     }
 
     fn save(&self, path: &std::path::Path) -> Result<()> {

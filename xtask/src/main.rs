@@ -4,8 +4,11 @@
 //!   backend, every source file opens with a `//!` line, every crate uses the workspace
 //!   lints). The same checks run as a `#[test]`, so `cargo test` enforces them too.
 //! - `fetch-textures`: the richer ground textures (Debian's extremetuxracer-data).
-//! - `bench memories|sim`: IDM insert and sample cost; simulator render speed.
+//! - `setup-libtorch`: libtorch for the `tch` backend, from PyPI, cached outside the clone.
+//! - `bench memories|sim|learners`: IDM insert and sample cost; simulator render speed;
+//!   learner step and inference time per backend.
 
+mod libtorch;
 mod textures;
 mod tidy;
 
@@ -28,6 +31,13 @@ enum Command {
         #[arg(value_parser = ["memories", "sim"])]
         which: String,
     },
+    /// Fetch libtorch (CPU) for the `tch` backend from PyPI with pip, into the cache
+    /// ($IMOST_CACHE, else ~/.cache/imost); prints the `export` lines to eval.
+    SetupLibtorch {
+        /// Cache folder instead of the default.
+        #[arg(long)]
+        cache: Option<std::path::PathBuf>,
+    },
     /// Fetch the richer texture set with apt (never committed).
     FetchTextures {
         /// Where to put the textures, their licence and materials.toml.
@@ -39,6 +49,7 @@ enum Command {
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::FetchTextures { out } => textures::fetch(&out),
+        Command::SetupLibtorch { cache } => libtorch::setup(cache),
         Command::Bench { which } => {
             let (package, bench) = if which == "sim" { ("imost-sim", "render") } else { ("imost-memories", "idm") };
             let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());

@@ -1,10 +1,9 @@
-//! A stack of linear layers on candle, initialised from [`imost_core::init`] so every
-//! backend starts from the same parameters, and weights files holding several stacks.
+//! A stack of linear layers on candle, built from the initial weights
+//! `imost-learners` draws, and its tensors for the shared weights file.
 
-use std::collections::HashMap;
-use std::path::Path;
-
-use candle_core::{DType, Device, Tensor, Var};
+use candle_core::{Device, Tensor, Var};
+use imost_core::init::LinearInit;
+use imost_learners::weights::NamedTensor;
 
 use crate::Result;
 
@@ -12,14 +11,13 @@ use crate::Result;
 #[derive(Debug)]
 pub struct Mlp {
     /// Prefix of its tensors' names in a weights file.
-    name: String,
+    name: &'static str,
     /// (weight out×in, bias out) per layer.
     layers: Vec<(Var, Var)>,
 }
 
 impl Mlp {
-    /// Builds the layers from seeded initial values; `name` prefixes the tensor names.
-    pub fn new(name: &str, init: &[imost_core::init::LinearInit], device: &Device) -> Result<Self> {
+    pub fn new(name: &'static str, init: &[LinearInit], device: &Device) -> Result<Self> {
         let layers = init
             .iter()
             .map(|l| {
@@ -29,7 +27,7 @@ impl Mlp {
                 ))
             })
             .collect::<Result<_>>()?;
-        Ok(Self { name: name.to_owned(), layers })
+        Ok(Self { name, layers })
     }
 
     /// Every trainable variable, for the optimiser.
@@ -49,49 +47,54 @@ impl Mlp {
         Ok(h)
     }
 
-    /// Its variables by tensor name (`{name}.layer{i}.weight`, `.bias`).
-    fn named(&self) -> Vec<(String, &Var)> {
-        let mut out = Vec::new();
-        for (i, (w, b)) in self.layers.iter().enumerate() {
-            out.push((format!("{}.layer{i}.weight", self.name), w));
-            out.push((format!("{}.layer{i}.bias", self.name), b));
+    /// Its weights on the host, in the shared file layout.
+    pub fn export(&self) -> Result<Vec<NamedTensor>> {
+        let layers = self
+            .layers
+            .iter()
+            .map(|(w, b)| {
+                let (outputs, inputs) = w.as_tensor().dims2()?;
+                Ok(LinearInit {
+                    inputs,
+                    outputs,
+                    weight: w.as_tensor().flatten_all()?.to_vec1()?,
+                    bias: b.as_tensor().to_vec1()?,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(imost_learners::weights::stack_tensors(self.name, &layers))
+    }
+
+    /// Sets its weights from tensors already checked against [`export`](Self::export)'s shapes.
+    pub fn import(&self, tensors: &[NamedTensor]) -> Result<()> {
+        let layers = imost_learners::weights::stack_layers(self.name, tensors);
+        for ((w, b), l) in self.layers.iter().zip(layers) {
+            w.set(&Tensor::from_vec(l.weight, (l.outputs, l.inputs), w.device())?)?;
+            b.set(&Tensor::from_vec(l.bias, l.outputs, b.device())?)?;
         }
-        out
+        Ok(())
     }
 }
 
-/// Writes the weights of `mlps` to one safetensors file.
-pub fn save(mlps: &[&Mlp], path: &Path) -> imost_core::Result<()> {
-    let tensors: HashMap<String, Tensor> =
-        mlps.iter().flat_map(|m| m.named()).map(|(name, var)| (name, var.as_tensor().clone())).collect();
-    candle_core::safetensors::save(&tensors, path).map_err(|e| imost_core::Error::Parse {
-        path: path.to_owned(),
-        line: None,
-        column: None,
-        message: format!("cannot write weights: {e}"),
-    })
+/// Writes the weights of `mlps` to one file.
+pub fn save(mlps: &[&Mlp], path: &std::path::Path) -> imost_core::Result<()> {
+    let mut tensors = Vec::new();
+    for mlp in mlps {
+        tensors.extend(mlp.export()?);
+    }
+    imost_learners::weights::save(&tensors, path)
 }
 
-/// Restores weights written by [`save`]; refuses missing tensors and tensors of another
-/// shape, leaving the current weights untouched.
-pub fn load(mlps: &[&Mlp], path: &Path, device: &Device) -> imost_core::Result<()> {
-    let fail = |message: String| imost_core::Error::Parse { path: path.to_owned(), line: None, column: None, message };
-    let tensors =
-        candle_core::safetensors::load(path, device).map_err(|e| fail(format!("cannot read weights: {e}")))?;
-    let mut staged = Vec::new();
-    for (name, var) in mlps.iter().flat_map(|m| m.named()) {
-        let loaded = tensors.get(&name).ok_or_else(|| fail(format!("tensor `{name}` is missing")))?;
-        if loaded.dims() != var.as_tensor().dims() || loaded.dtype() != DType::F32 {
-            return Err(imost_core::Error::shape(
-                format!("{} tensor `{name}`", path.display()),
-                format!("{:?} f32", var.as_tensor().dims()),
-                format!("{:?} {:?}", loaded.dims(), loaded.dtype()),
-            ));
-        }
-        staged.push((var, loaded.clone(), name));
+/// Restores weights written by any backend; refuses missing tensors and other shapes,
+/// leaving the current weights untouched.
+pub fn load(mlps: &[&Mlp], path: &std::path::Path) -> imost_core::Result<()> {
+    let mut expected = Vec::new();
+    for mlp in mlps {
+        expected.extend(mlp.export()?);
     }
-    for (var, tensor, name) in staged {
-        var.set(&tensor).map_err(|e| fail(format!("cannot set `{name}`: {e}")))?;
+    let loaded = imost_learners::weights::load(&expected, path)?;
+    for mlp in mlps {
+        mlp.import(&loaded)?;
     }
     Ok(())
 }

@@ -1,11 +1,12 @@
-//! Training batches of pixels drawn from memory nodes, shared by the learners.
+//! Training batches of pixels drawn from memory nodes, and chunked whole-image inference,
+//! shared by every backend so they see the same rows in the same order.
 
-use imost_core::{Error, ImageNode, Label, NodeId};
+use imost_core::{Error, FeatureMap, ImageNode, Label, NodeId};
 use rand::RngCore;
 
 /// Pixel rows drawn from a batch of nodes.
-#[derive(Debug)]
-pub(crate) struct PixelBatch {
+#[derive(Debug, Clone, PartialEq)]
+pub struct PixelBatch {
     /// Row-major features, `labels.len()` × d.
     pub features: Vec<f32>,
     pub labels: Vec<Label>,
@@ -15,7 +16,7 @@ pub(crate) struct PixelBatch {
 
 impl PixelBatch {
     /// Up to `per_node` rows from each node, drawn without replacement by `rng`; refuses
-    /// nodes of the wrong width and non-finite features.
+    /// an empty batch, nodes of the wrong width and non-finite features.
     pub fn draw(batch: &[&ImageNode], d: usize, per_node: usize, rng: &mut dyn RngCore) -> imost_core::Result<Self> {
         if batch.is_empty() {
             return Err(Error::InvalidInput("training batch is empty".into()));
@@ -55,6 +56,11 @@ impl PixelBatch {
         self.labels.iter().map(|&l| f32::from(u8::from(keep(l)))).collect()
     }
 
+    /// Rows labelled traversable.
+    pub fn positives(&self) -> usize {
+        self.labels.iter().filter(|&&l| l == Label::Traversable).count()
+    }
+
     /// Mean of `per_row` over each node's traversable rows: the per-node reconstruction
     /// loss the memory samples by. Nodes without a traversable row are left out.
     pub fn node_losses(&self, batch: &[&ImageNode], per_row: &[f32]) -> Vec<(NodeId, f32)> {
@@ -75,21 +81,18 @@ impl PixelBatch {
 }
 
 /// Rows per forward pass at inference, to bound memory on large images.
-const INFERENCE_CHUNK: usize = 16_384;
+pub const INFERENCE_CHUNK: usize = 16_384;
 
-/// Runs `pass` over every pixel of `features` in chunks of rows (rows × d tensors) and
-/// concatenates its two per-row outputs (traversability, reconstruction error); refuses
-/// maps of the wrong width and non-finite features first.
-pub(crate) fn infer_chunked(
-    features: &imost_core::FeatureMap,
+/// Runs `pass(rows, n)` over every pixel of `features` (pixel-major, n rows × d per
+/// call) and concatenates its two per-row outputs (traversability, reconstruction
+/// error); refuses maps of the wrong width and non-finite features first.
+pub fn infer_chunked(
+    features: &FeatureMap,
     d: usize,
-    device: &candle_core::Device,
-    pass: impl Fn(&candle_core::Tensor) -> crate::Result<(Vec<f32>, Vec<f32>)>,
-) -> crate::Result<(Vec<f32>, Vec<f32>)> {
+    mut pass: impl FnMut(&[f32], usize) -> imost_core::Result<(Vec<f32>, Vec<f32>)>,
+) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
     if features.channels() != d {
-        return Err(
-            Error::shape("feature map", format!("{d} channels"), format!("{} channels", features.channels())).into()
-        );
+        return Err(Error::shape("feature map", format!("{d} channels"), format!("{} channels", features.channels())));
     }
     features.check_finite()?;
     let rows = features.to_pixel_major();
@@ -97,10 +100,24 @@ pub(crate) fn infer_chunked(
     let (mut trav, mut reco) = (Vec::with_capacity(n), Vec::with_capacity(n));
     for start in (0..n).step_by(INFERENCE_CHUNK) {
         let end = (start + INFERENCE_CHUNK).min(n);
-        let x = candle_core::Tensor::from_slice(&rows[start * d..end * d], (end - start, d), device)?;
-        let (t, r) = pass(&x)?;
+        let (t, r) = pass(&rows[start * d..end * d], end - start)?;
+        if t.len() != end - start || r.len() != end - start {
+            return Err(Error::Backend {
+                backend: "learner",
+                message: format!("inference returned {} / {} values for {} rows", t.len(), r.len(), end - start),
+            });
+        }
         trav.extend(t);
         reco.extend(r);
     }
     Ok((trav, reco))
+}
+
+/// Refuses a non-finite training loss before the backend applies the update.
+pub fn check_loss(loss: f32) -> imost_core::Result<f32> {
+    if loss.is_finite() {
+        Ok(loss)
+    } else {
+        Err(Error::InvalidInput(format!("training loss is {loss}; refusing the update")))
+    }
 }

@@ -1,0 +1,131 @@
+//! A stack of linear layers as plain burn tensors (weight out × in, bias 1 × out, the
+//! shared file layout), stepped by burn's Adam one parameter at a time.
+
+use burn::optim::{Adam, AdamConfig, AdamState, Optimizer};
+use burn::tensor::activation::relu;
+use burn::tensor::{Device, Tensor};
+use imost_core::init::LinearInit;
+use imost_learners::weights::NamedTensor;
+
+use crate::{host, matrix};
+
+/// Linear layers with ReLU between them (none after the last).
+pub(crate) struct Mlp {
+    name: &'static str,
+    /// (weight out×in, bias 1×out), requiring gradients.
+    layers: Vec<(Tensor<2>, Tensor<2>)>,
+}
+
+impl Mlp {
+    pub fn new(name: &'static str, init: &[LinearInit], device: &Device) -> Self {
+        let layers = init
+            .iter()
+            .map(|l| {
+                (
+                    matrix(l.weight.clone(), l.outputs, l.inputs, device).require_grad(),
+                    matrix(l.bias.clone(), 1, l.outputs, device).require_grad(),
+                )
+            })
+            .collect();
+        Self { name, layers }
+    }
+
+    /// `x` is rows × inputs.
+    pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
+        let mut h = x;
+        for (i, (w, b)) in self.layers.iter().enumerate() {
+            h = h.matmul(w.clone().transpose()) + b.clone();
+            if i + 1 < self.layers.len() {
+                h = relu(h);
+            }
+        }
+        h
+    }
+
+    /// The same stack without gradient tracking, for inference.
+    pub fn frozen(&self) -> Self {
+        let layers =
+            self.layers.iter().map(|(w, b)| (w.clone().without_autodiff(), b.clone().without_autodiff())).collect();
+        Self { name: self.name, layers }
+    }
+
+    fn parameters_mut(&mut self) -> impl Iterator<Item = &mut Tensor<2>> {
+        self.layers.iter_mut().flat_map(|(w, b)| [w, b])
+    }
+
+    pub fn parameter_count(&self) -> usize {
+        self.layers.len() * 2
+    }
+
+    /// Its weights on the host, in the shared file layout.
+    pub fn export(&self) -> imost_core::Result<Vec<NamedTensor>> {
+        let layers = self
+            .layers
+            .iter()
+            .map(|(w, b)| {
+                let [outputs, inputs] = w.dims();
+                Ok(LinearInit { inputs, outputs, weight: host(w.clone())?, bias: host(b.clone())? })
+            })
+            .collect::<imost_core::Result<Vec<_>>>()?;
+        Ok(imost_learners::weights::stack_tensors(self.name, &layers))
+    }
+
+    /// Replaces its weights by `tensors`, already checked against [`export`](Self::export)'s shapes.
+    pub fn import(&mut self, tensors: &[NamedTensor], device: &Device) {
+        let layers = imost_learners::weights::stack_layers(self.name, tensors);
+        *self = Self::new(self.name, &layers, device);
+    }
+}
+
+/// burn's Adam with the shared constants, and one state per parameter.
+pub(crate) struct AdamStepper {
+    adam: Adam,
+    learning_rate: f64,
+    states: Vec<Option<AdamState<2>>>,
+}
+
+impl AdamStepper {
+    pub fn new(learning_rate: f64, parameters: usize) -> Self {
+        let adam = AdamConfig::new()
+            .with_beta_1(imost_learners::adam::BETA1 as f32)
+            .with_beta_2(imost_learners::adam::BETA2 as f32)
+            .with_epsilon(imost_learners::adam::EPSILON as f32)
+            .build();
+        Self { adam, learning_rate, states: vec![None; parameters] }
+    }
+
+    /// One update of every parameter of `mlps` from the gradients of `loss`.
+    pub fn step(&mut self, loss: &Tensor<1>, mlps: &mut [&mut Mlp]) {
+        let grads = loss.backward();
+        let parameters = mlps.iter_mut().flat_map(|m| m.parameters_mut());
+        for (parameter, state) in parameters.zip(&mut self.states) {
+            if let Some(grad) = parameter.grad(&grads) {
+                let (updated, next) = self.adam.step(self.learning_rate, parameter.clone().inner(), grad, state.take());
+                *state = next;
+                *parameter = Tensor::from_inner(updated).require_grad();
+            }
+        }
+    }
+}
+
+/// Writes the weights of `mlps` to one file.
+pub(crate) fn save(mlps: &[&Mlp], path: &std::path::Path) -> imost_core::Result<()> {
+    let mut tensors = Vec::new();
+    for mlp in mlps {
+        tensors.extend(mlp.export()?);
+    }
+    imost_learners::weights::save(&tensors, path)
+}
+
+/// Restores weights written by any backend; a refused file changes nothing.
+pub(crate) fn load(mlps: &mut [&mut Mlp], path: &std::path::Path, device: &Device) -> imost_core::Result<()> {
+    let mut expected = Vec::new();
+    for mlp in mlps.iter() {
+        expected.extend(mlp.export()?);
+    }
+    let loaded = imost_learners::weights::load(&expected, path)?;
+    for mlp in mlps.iter_mut() {
+        mlp.import(&loaded, device);
+    }
+    Ok(())
+}

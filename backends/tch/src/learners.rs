@@ -1,0 +1,332 @@
+//! Both learners on libtorch: linear stacks in a `VarStore`, torch's Adam.
+
+use std::path::Path;
+
+use imost_core::init::LinearInit;
+use imost_core::{FeatureMap, ImageNode, Label, Learner, ScoreMap, TrainReport};
+use imost_learners::batch::{PixelBatch, check_loss, infer_chunked};
+use imost_learners::imost_vae::{LOGVAR_LIMIT, STACKS, draw_eps};
+use imost_learners::weights::NamedTensor;
+use imost_learners::{BackendName, ImostVaeConfig, LearnerSpec, WvnMlpConfig, adam, wvn_mlp};
+use rand::RngCore;
+use tch::nn::{self, OptimizerConfig};
+use tch::{Device, Kind, Tensor};
+
+fn backend_error(e: tch::TchError) -> imost_core::Error {
+    imost_core::Error::Backend { backend: "tch", message: e.to_string() }
+}
+
+fn matrix(values: &[f32], rows: usize, columns: usize) -> Tensor {
+    Tensor::from_slice(values).view([rows as i64, columns as i64])
+}
+
+fn host(tensor: &Tensor) -> imost_core::Result<Vec<f32>> {
+    Vec::<f32>::try_from(tensor.flatten(0, -1)).map_err(backend_error)
+}
+
+fn scalar(tensor: &Tensor) -> imost_core::Result<f32> {
+    Ok(host(tensor)?[0])
+}
+
+/// Linear layers with ReLU between them (none after the last), held in a `VarStore`.
+struct Mlp {
+    name: &'static str,
+    /// (weight out×in, bias out).
+    layers: Vec<(Tensor, Tensor)>,
+}
+
+impl Mlp {
+    fn new(name: &'static str, init: &[LinearInit], root: &nn::Path<'_>) -> Self {
+        let stack = root / name;
+        let layers = init
+            .iter()
+            .enumerate()
+            .map(|(i, l)| {
+                let layer = &stack / format!("layer{i}");
+                (
+                    layer.var_copy("weight", &matrix(&l.weight, l.outputs, l.inputs)),
+                    layer.var_copy("bias", &Tensor::from_slice(&l.bias)),
+                )
+            })
+            .collect();
+        Self { name, layers }
+    }
+
+    fn forward(&self, x: &Tensor) -> Tensor {
+        let mut h = x.shallow_clone();
+        for (i, (w, b)) in self.layers.iter().enumerate() {
+            h = h.matmul(&w.tr()) + b;
+            if i + 1 < self.layers.len() {
+                h = h.relu();
+            }
+        }
+        h
+    }
+
+    fn export(&self) -> imost_core::Result<Vec<NamedTensor>> {
+        let layers = self
+            .layers
+            .iter()
+            .map(|(w, b)| {
+                let size = w.size();
+                Ok(LinearInit { inputs: size[1] as usize, outputs: size[0] as usize, weight: host(w)?, bias: host(b)? })
+            })
+            .collect::<imost_core::Result<Vec<_>>>()?;
+        Ok(imost_learners::weights::stack_tensors(self.name, &layers))
+    }
+
+    fn import(&mut self, tensors: &[NamedTensor]) {
+        let layers = imost_learners::weights::stack_layers(self.name, tensors);
+        tch::no_grad(|| {
+            for ((w, b), l) in self.layers.iter_mut().zip(layers) {
+                w.copy_(&matrix(&l.weight, l.outputs, l.inputs));
+                b.copy_(&Tensor::from_slice(&l.bias));
+            }
+        });
+    }
+}
+
+/// Torch's Adam with the shared constants.
+fn optimiser(vs: &nn::VarStore, learning_rate: f64) -> imost_core::Result<nn::Optimizer> {
+    nn::Adam { beta1: adam::BETA1, beta2: adam::BETA2, wd: 0.0, eps: adam::EPSILON, amsgrad: false }
+        .build(vs, learning_rate)
+        .map_err(backend_error)
+}
+
+fn save(mlps: &[&Mlp], path: &Path) -> imost_core::Result<()> {
+    let mut tensors = Vec::new();
+    for mlp in mlps {
+        tensors.extend(mlp.export()?);
+    }
+    imost_learners::weights::save(&tensors, path)
+}
+
+fn load(mlps: &mut [&mut Mlp], path: &Path) -> imost_core::Result<()> {
+    let mut expected = Vec::new();
+    for mlp in mlps.iter() {
+        expected.extend(mlp.export()?);
+    }
+    let loaded = imost_learners::weights::load(&expected, path)?;
+    for mlp in mlps.iter_mut() {
+        mlp.import(&loaded);
+    }
+    Ok(())
+}
+
+/// Mean over columns, one value per row.
+fn row_mean(t: &Tensor) -> Tensor {
+    t.mean_dim(Some(&[1i64][..]), false, Kind::Float)
+}
+
+/// WVN's MLP learner on libtorch.
+pub struct WvnMlp {
+    config: WvnMlpConfig,
+    inputs: usize,
+    // Owns the variables the optimiser updates.
+    _vs: nn::VarStore,
+    mlp: Mlp,
+    optimiser: nn::Optimizer,
+}
+
+impl std::fmt::Debug for WvnMlp {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("WvnMlp").field("config", &self.config).field("inputs", &self.inputs).finish_non_exhaustive()
+    }
+}
+
+impl WvnMlp {
+    pub fn new(config: WvnMlpConfig, inputs: usize, seed: u64) -> imost_core::Result<Self> {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let mlp = Mlp::new(wvn_mlp::STACK, &config.initial_weights(inputs, seed), &vs.root());
+        let optimiser = optimiser(&vs, config.learning_rate)?;
+        Ok(Self { config, inputs, _vs: vs, mlp, optimiser })
+    }
+
+    /// (traversability, reconstruction error) per row of `x`.
+    fn split(&self, out: &Tensor, x: &Tensor) -> (Tensor, Tensor) {
+        let trav = out.narrow(1, 0, 1).squeeze_dim(1).sigmoid();
+        let reco = row_mean(&(out.narrow(1, 1, self.inputs as i64) - x).square());
+        (trav, reco)
+    }
+
+    fn infer(&self, features: &FeatureMap) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
+        infer_chunked(features, self.inputs, |rows, n| {
+            tch::no_grad(|| {
+                let x = matrix(rows, n, self.inputs);
+                let (trav, reco) = self.split(&self.mlp.forward(&x), &x);
+                Ok((host(&trav)?, host(&reco)?))
+            })
+        })
+    }
+}
+
+impl Learner for WvnMlp {
+    fn train_step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> imost_core::Result<TrainReport> {
+        let d = self.inputs;
+        let pixels = PixelBatch::draw(batch, d, self.config.pixels_per_node, rng)?;
+        let rows = pixels.rows();
+        let x = matrix(&pixels.features, rows, d);
+        let (trav, reco) = self.split(&self.mlp.forward(&x), &x);
+        let reco_values = host(&reco)?;
+        let weights = Tensor::from_slice(&wvn_mlp::negative_weights(&reco_values, &pixels.labels));
+        let target = Tensor::from_slice(&pixels.indicator(|l| l == Label::Traversable));
+        let loss_trav = ((trav - &target).square() * weights).mean(Kind::Float);
+        let positives = pixels.positives();
+        let loss_reco =
+            if positives == 0 { Tensor::from(0f32) } else { (reco * &target).sum(Kind::Float) / positives as f64 };
+        let loss = &loss_trav * f64::from(self.config.w_trav) + &loss_reco * f64::from(self.config.w_reco);
+        let loss_value = check_loss(scalar(&loss)?)?;
+        self.optimiser.backward_step(&loss);
+        Ok(TrainReport {
+            loss: loss_value,
+            terms: vec![("trav", scalar(&loss_trav)?), ("reco", scalar(&loss_reco)?)],
+            node_losses: pixels.node_losses(batch, &reco_values),
+        })
+    }
+
+    fn predict(&self, features: &FeatureMap) -> imost_core::Result<ScoreMap> {
+        let (trav, _) = self.infer(features)?;
+        ScoreMap::new(features.width(), features.height(), trav)
+    }
+
+    fn reconstruction_error(&self, features: &FeatureMap) -> imost_core::Result<ScoreMap> {
+        let (_, reco) = self.infer(features)?;
+        ScoreMap::new(features.width(), features.height(), reco)
+    }
+
+    fn save(&self, path: &Path) -> imost_core::Result<()> {
+        save(&[&self.mlp], path)
+    }
+
+    fn load(&mut self, path: &Path) -> imost_core::Result<()> {
+        load(&mut [&mut self.mlp], path)
+    }
+}
+
+/// The IMOST VAE learner on libtorch.
+pub struct ImostVae {
+    config: ImostVaeConfig,
+    inputs: usize,
+    _vs: nn::VarStore,
+    encoder: Mlp,
+    decoder: Mlp,
+    head: Mlp,
+    optimiser: nn::Optimizer,
+}
+
+impl std::fmt::Debug for ImostVae {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ImostVae").field("config", &self.config).field("inputs", &self.inputs).finish_non_exhaustive()
+    }
+}
+
+impl ImostVae {
+    pub fn new(config: ImostVaeConfig, inputs: usize, seed: u64) -> imost_core::Result<Self> {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let [encoder, decoder, head] = config.initial_weights(inputs, seed);
+        let root = vs.root();
+        let encoder = Mlp::new(STACKS[0], &encoder, &root);
+        let decoder = Mlp::new(STACKS[1], &decoder, &root);
+        let head = Mlp::new(STACKS[2], &head, &root);
+        let optimiser = optimiser(&vs, config.learning_rate)?;
+        Ok(Self { config, inputs, _vs: vs, encoder, decoder, head, optimiser })
+    }
+
+    fn encode(&self, x: &Tensor) -> (Tensor, Tensor) {
+        let out = self.encoder.forward(x);
+        let l = self.config.latent as i64;
+        (out.narrow(1, 0, l), out.narrow(1, l, l).clamp(-LOGVAR_LIMIT, LOGVAR_LIMIT))
+    }
+
+    fn infer(&self, features: &FeatureMap) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
+        infer_chunked(features, self.inputs, |rows, n| {
+            tch::no_grad(|| {
+                let x = matrix(rows, n, self.inputs);
+                let (mu, _) = self.encode(&x);
+                let trav = self.head.forward(&mu).squeeze_dim(1).sigmoid();
+                let reco = row_mean(&(self.decoder.forward(&mu) - &x).square());
+                Ok((host(&trav)?, host(&reco)?))
+            })
+        })
+    }
+}
+
+impl Learner for ImostVae {
+    fn train_step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> imost_core::Result<TrainReport> {
+        let (d, l) = (self.inputs, self.config.latent);
+        let pixels = PixelBatch::draw(batch, d, self.config.pixels_per_node, rng)?;
+        let rows = pixels.rows();
+        let x = matrix(&pixels.features, rows, d);
+        let (mu, logvar) = self.encode(&x);
+        let eps = matrix(&draw_eps(rng, rows, l), rows, l);
+        let z = &mu + (&logvar * 0.5).exp() * eps;
+        let x_hat = self.decoder.forward(&z);
+
+        let positive = Tensor::from_slice(&pixels.indicator(|l| l == Label::Traversable));
+        let positives = pixels.positives();
+        let reco_rows = row_mean(&(&x_hat - &x).square());
+        let loss_reco = if positives > 0 {
+            (&reco_rows * &positive).sum(Kind::Float) / positives as f64
+        } else {
+            Tensor::from(0f32)
+        };
+
+        let weights = self.config.bce_weights(&pixels.labels);
+        let weight_sum: f32 = weights.iter().sum();
+        let weights = Tensor::from_slice(&weights);
+        let logits = self.head.forward(&z).squeeze_dim(1);
+        // Stable BCE with logits: max(s, 0) − s·y + log(1 + e^−|s|).
+        let bce = logits.relu() - &logits * &positive + (logits.abs().neg().exp() + 1.0).log();
+        let loss_trav = if weight_sum > 0.0 {
+            (bce * weights).sum(Kind::Float) / f64::from(weight_sum)
+        } else {
+            Tensor::from(0f32)
+        };
+
+        // KL(Z ‖ Ẑ) with Ẑ = enc(dec(Z)): Σ_latent ½(log σ̂² − log σ²) + (σ² + (μ − μ̂)²)/(2σ̂²) − ½.
+        let (mu_hat, logvar_hat) = self.encode(&x_hat);
+        let kl = ((&logvar_hat - &logvar) * 0.5 + (logvar.exp() + (&mu - &mu_hat).square()) / (logvar_hat.exp() * 2.0)
+            - 0.5)
+            .sum_dim_intlist(Some(&[1i64][..]), false, Kind::Float)
+            .mean(Kind::Float);
+
+        let loss = &loss_reco * f64::from(self.config.w_reco)
+            + &loss_trav * f64::from(self.config.w_trav)
+            + &kl * f64::from(self.config.w_kl);
+        let loss_value = check_loss(scalar(&loss)?)?;
+        let reco_values = host(&reco_rows)?;
+        self.optimiser.backward_step(&loss);
+        Ok(TrainReport {
+            loss: loss_value,
+            terms: vec![("reco", scalar(&loss_reco)?), ("trav", scalar(&loss_trav)?), ("kl", scalar(&kl)?)],
+            node_losses: pixels.node_losses(batch, &reco_values),
+        })
+    }
+
+    fn predict(&self, features: &FeatureMap) -> imost_core::Result<ScoreMap> {
+        let (trav, _) = self.infer(features)?;
+        ScoreMap::new(features.width(), features.height(), trav)
+    }
+
+    fn reconstruction_error(&self, features: &FeatureMap) -> imost_core::Result<ScoreMap> {
+        let (_, reco) = self.infer(features)?;
+        ScoreMap::new(features.width(), features.height(), reco)
+    }
+
+    fn save(&self, path: &Path) -> imost_core::Result<()> {
+        save(&[&self.encoder, &self.decoder, &self.head], path)
+    }
+
+    fn load(&mut self, path: &Path) -> imost_core::Result<()> {
+        load(&mut [&mut self.encoder, &mut self.decoder, &mut self.head], path)
+    }
+}
+
+fn build(spec: &LearnerSpec, inputs: usize, seed: u64) -> imost_core::Result<Box<dyn Learner>> {
+    Ok(match spec {
+        LearnerSpec::WvnMlp(config) => Box::new(WvnMlp::new(config.clone(), inputs, seed)?),
+        LearnerSpec::ImostVae(config) => Box::new(ImostVae::new(config.clone(), inputs, seed)?),
+    })
+}
+
+imost_learners::register_backend!(BackendName::Tch, build);

@@ -98,6 +98,8 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
                     println!("  {:<16} {}", plugin.kind, plugin.summary);
                 }
             }
+            let linked: Vec<&str> = imost::learners::linked_backends().iter().map(|b| b.as_str()).collect();
+            println!("Learner backends in this build (learner.backend = ...): {}", linked.join(", "));
             Ok(())
         }
         Command::Sim { walk, out, width, height, frames_scale, textures, contact_sheet } => {

@@ -29,7 +29,12 @@ fn list_shows_every_plugin_sorted_per_trait() {
     let output = imost(&["list"]);
     assert!(output.status.success(), "{}", stderr(&output));
     let text = String::from_utf8_lossy(&output.stdout);
-    let kinds: Vec<String> = text
+    let (plugins, backends) = text.split_once("Learner backends in this build").expect("the backends line");
+    let mut expected = vec!["candle"];
+    expected.extend(cfg!(feature = "burn").then_some("burn"));
+    expected.extend(cfg!(feature = "tch").then_some("tch"));
+    assert_eq!(backends.split(':').nth(1).map(str::trim), Some(expected.join(", ").as_str()), "{backends}");
+    let kinds: Vec<String> = plugins
         .lines()
         .map(|line| {
             if line.starts_with("  ") {

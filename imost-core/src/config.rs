@@ -207,9 +207,12 @@ impl PipelineConfig {
         let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
             ConfigError::invalid("", e.to_string().trim_end().to_owned()).from_origin(origin)
         })?;
-        let config: Self = serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
+        let config: Self = serde_path_to_error::deserialize(toml::Value::Table(table.clone())).map_err(|e| {
             let key = e.path().to_string();
             let key = if key == "." { String::new() } else { key };
+            // typetag buffers a plugin's table, so an error inside it is reported at the
+            // table; find the field that holds the offending value.
+            let key = refine_key(&table, key, &e.inner().to_string());
             // toml repeats the key on a line of its own; the key is shown already.
             let inner = e.inner().to_string();
             let message = inner.lines().filter(|l| !l.starts_with("in `")).collect::<Vec<_>>().join(" ");
@@ -244,6 +247,22 @@ impl PipelineConfig {
             extractor,
         })
     }
+}
+
+/// For an "unknown variant `x`" reported at a plugin table, the key of the field (other
+/// than `kind`) whose value is `x`, if there is one; else `key` unchanged.
+fn refine_key(table: &toml::Table, key: String, message: &str) -> String {
+    let Some(found) = message.strip_prefix("unknown variant `").and_then(|m| m.split('`').next()) else {
+        return key;
+    };
+    let Some(toml::Value::Table(plugin)) = table.get(&key) else { return key };
+    if plugin.get("kind").and_then(toml::Value::as_str) == Some(found) {
+        return key;
+    }
+    plugin
+        .iter()
+        .find(|(field, value)| field.as_str() != "kind" && value.as_str() == Some(found))
+        .map_or(key.clone(), |(field, _)| format!("{key}.{field}"))
 }
 
 /// Turns typetag's "unknown variant" message into one that says it is about `kind` and

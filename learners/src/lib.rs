@@ -22,7 +22,7 @@ pub use imost_vae::ImostVaeConfig;
 pub use wvn_mlp::WvnMlpConfig;
 
 /// The inference backends a learner config may name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum BackendName {
     /// Pure Rust, always built: `backends/candle`.
@@ -103,10 +103,10 @@ pub mod __private {
     pub use inventory;
 }
 
-/// The backends linked into this build.
+/// The backends linked into this build, candle first.
 pub fn linked_backends() -> Vec<BackendName> {
     let mut names: Vec<BackendName> = inventory::iter::<BackendEntry>.into_iter().map(|e| e.name).collect();
-    names.sort_by_key(|n| n.as_str());
+    names.sort();
     names.dedup();
     names
 }

@@ -65,6 +65,14 @@ pub fn cache_dir() -> anyhow::Result<PathBuf> {
 
 /// Fetches (or reuses) libtorch and prints the environment to export on stdout.
 pub fn setup(cache: Option<PathBuf>) -> anyhow::Result<()> {
+    for (key, value) in environment(cache)? {
+        println!("export {key}={value}");
+    }
+    Ok(())
+}
+
+/// Fetches (or reuses) libtorch; the variables a build and run of the tch backend need.
+pub fn environment(cache: Option<PathBuf>) -> anyhow::Result<Vec<(&'static str, String)>> {
     let cache = match cache {
         Some(dir) => dir,
         None => cache_dir()?,
@@ -77,10 +85,13 @@ pub fn setup(cache: Option<PathBuf>) -> anyhow::Result<()> {
         install(&cache, &target)?;
         std::fs::write(&marker, TORCH_VERSION)?;
     }
-    let lib = target.join("lib");
-    println!("export LIBTORCH={}", target.display());
-    println!("export LD_LIBRARY_PATH={}${{LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}}", lib.display());
-    Ok(())
+    let lib = target.join("lib").display().to_string();
+    let library_path = match std::env::var("LD_LIBRARY_PATH") {
+        Ok(existing) if !existing.is_empty() && !existing.split(':').any(|p| p == lib) => format!("{lib}:{existing}"),
+        Ok(existing) if !existing.is_empty() => existing,
+        _ => lib,
+    };
+    Ok(vec![("LIBTORCH", target.display().to_string()), ("LD_LIBRARY_PATH", library_path)])
 }
 
 fn install(cache: &Path, target: &Path) -> anyhow::Result<()> {
@@ -153,6 +164,13 @@ fn download(requirement: &str, into: &Path) -> anyhow::Result<()> {
 fn digest(path: &Path) -> anyhow::Result<String> {
     let mut file = std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
     let mut hasher = Sha256::new();
-    std::io::copy(&mut file, &mut hasher)?;
+    let mut buffer = vec![0u8; 1 << 20];
+    loop {
+        let read = file.read(&mut buffer)?;
+        if read == 0 {
+            break;
+        }
+        hasher.update(&buffer[..read]);
+    }
     Ok(hasher.finalize().iter().map(|b| format!("{b:02x}")).collect())
 }

@@ -25,11 +25,15 @@ struct Cli {
 enum Command {
     /// Check the house rules (fast; no build).
     Tidy,
-    /// Run a benchmark: `memories` (IDM insert and sample against k and d), `sim` (render speed).
+    /// Run a benchmark: `memories` (IDM insert and sample against k and d), `sim` (render
+    /// speed), `learners` (train step and inference per backend).
     Bench {
         /// Which benchmark.
-        #[arg(value_parser = ["memories", "sim"])]
+        #[arg(value_parser = ["memories", "sim", "learners"])]
         which: String,
+        /// For `learners`: the backends to compare (tch runs `setup-libtorch` first).
+        #[arg(long, value_delimiter = ',', default_value = "candle,burn")]
+        backends: Vec<String>,
     },
     /// Fetch libtorch (CPU) for the `tch` backend from PyPI with pip, into the cache
     /// ($IMOST_CACHE, else ~/.cache/imost); prints the `export` lines to eval.
@@ -50,13 +54,30 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::FetchTextures { out } => textures::fetch(&out),
         Command::SetupLibtorch { cache } => libtorch::setup(cache),
-        Command::Bench { which } => {
-            let (package, bench) = if which == "sim" { ("imost-sim", "render") } else { ("imost-memories", "idm") };
+        Command::Bench { which, backends } => {
+            let (package, bench) = match which.as_str() {
+                "sim" => ("imost-sim", "render"),
+                "learners" => ("imost", "learners"),
+                _ => ("imost-memories", "idm"),
+            };
             let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
-            let status = std::process::Command::new(cargo)
-                .current_dir(tidy::workspace_root())
-                .args(["bench", "-p", package, "--bench", bench])
-                .status()?;
+            let mut command = std::process::Command::new(cargo);
+            command.current_dir(tidy::workspace_root()).args(["bench", "-p", package, "--bench", bench]);
+            if which == "learners" {
+                let features: Vec<&str> = backends.iter().map(String::as_str).filter(|b| *b != "candle").collect();
+                if let Some(unknown) = features.iter().find(|b| !["burn", "tch"].contains(b)) {
+                    anyhow::bail!("unknown backend `{unknown}`; known backends: candle, burn, tch");
+                }
+                if features.contains(&"tch") {
+                    for (key, value) in libtorch::environment(None)? {
+                        command.env(key, value);
+                    }
+                }
+                if !features.is_empty() {
+                    command.args(["--features", &features.join(",")]);
+                }
+            }
+            let status = command.status()?;
             anyhow::ensure!(status.success(), "the {which} benchmark failed ({status})");
             Ok(())
         }

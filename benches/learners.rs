@@ -1,0 +1,110 @@
+//! Learner speed per backend: one train step of 4096 pixels (8 nodes × 512) and
+//! whole-image inference (prediction + reconstruction error) on a 224×224 map, for
+//! d = 32, 90 and 384 channels, with every backend of this build side by side and the
+//! ratio to candle measured in the same run.
+//!
+//! `cargo xtask bench learners [--backends candle,burn,tch]` (which builds this with the
+//! right features), or `cargo bench -p imost --bench learners --features burn`.
+
+use std::time::Instant;
+
+use imost::core::init::rng_for;
+use imost::core::node::{NodeStats, PixelSamples};
+use imost::core::{FeatureMap, ImageNode, Label, Learner, Pose};
+use imost::learners::{BackendName, ImostVaeConfig, LearnerSpec, WvnMlpConfig, linked_backends};
+use rand::Rng;
+
+const PIXELS_PER_NODE: usize = 512;
+const NODES: usize = 8;
+const SIDE: usize = 224;
+
+fn node(id: u64, d: usize) -> ImageNode {
+    let mut rng = rng_for(id, "bench.node");
+    let rows = 1024;
+    let features = (0..rows * d).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+    let labels = (0..rows)
+        .map(|i| match i % 3 {
+            0 => Label::Traversable,
+            1 => Label::NotTraversable,
+            _ => Label::Unknown,
+        })
+        .collect();
+    ImageNode {
+        id,
+        scene: "bench".into(),
+        world_from_base: Pose::identity(),
+        travel_m: 0.0,
+        stats: NodeStats { mean: vec![0.0; d], std: vec![0.5; d], pixel_count: rows },
+        samples: PixelSamples::new(d, features, labels).expect("rows × d"),
+    }
+}
+
+/// Median seconds of `runs` calls of `f`, after `warm` untimed ones.
+fn median(warm: usize, runs: usize, mut f: impl FnMut()) -> f64 {
+    for _ in 0..warm {
+        f();
+    }
+    let mut times: Vec<f64> = (0..runs)
+        .map(|_| {
+            let start = Instant::now();
+            f();
+            start.elapsed().as_secs_f64()
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    times[runs / 2]
+}
+
+fn spec(learner: &str, backend: BackendName) -> LearnerSpec {
+    match learner {
+        "wvn_mlp" => {
+            LearnerSpec::WvnMlp(WvnMlpConfig { backend, pixels_per_node: PIXELS_PER_NODE, ..Default::default() })
+        }
+        _ => LearnerSpec::ImostVae(ImostVaeConfig { backend, pixels_per_node: PIXELS_PER_NODE, ..Default::default() }),
+    }
+}
+
+fn main() {
+    let backends = linked_backends();
+    println!(
+        "learner step ({NODES} nodes × {PIXELS_PER_NODE} px = {} px) and {SIDE}×{SIDE} inference, median ms; \
+         ratio = backend / candle in this run; {} threads available",
+        NODES * PIXELS_PER_NODE,
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    );
+    println!(
+        "{:<10} {:>4} {:<7} {:>9} {:>7} {:>10} {:>7}",
+        "learner", "d", "backend", "step ms", "ratio", "infer ms", "ratio"
+    );
+    for learner in ["wvn_mlp", "imost_vae"] {
+        for d in [32usize, 90, 384] {
+            let nodes: Vec<ImageNode> = (0..NODES as u64).map(|id| node(id, d)).collect();
+            let batch: Vec<&ImageNode> = nodes.iter().collect();
+            let mut rng = rng_for(0, "bench.map");
+            let map =
+                FeatureMap::new(d, SIDE, SIDE, (0..d * SIDE * SIDE).map(|_| rng.random_range(-1.0f32..1.0)).collect())
+                    .expect("d × 224 × 224");
+            let mut reference: Option<(f64, f64)> = None;
+            for &backend in &backends {
+                let mut model: Box<dyn Learner> =
+                    imost::learners::build(&spec(learner, backend), d, 0).expect("the bench's configs are valid");
+                let mut step_rng = rng_for(0, "bench.steps");
+                let step = median(3, 15, || {
+                    model.train_step(&batch, &mut step_rng).expect("a step on valid data");
+                });
+                let infer = median(1, 5, || {
+                    model.predict(&map).expect("inference on a valid map");
+                });
+                let (step_ref, infer_ref) = *reference.get_or_insert((step, infer));
+                println!(
+                    "{learner:<10} {d:>4} {:<7} {:>9.2} {:>7.2} {:>10.2} {:>7.2}",
+                    backend.as_str(),
+                    step * 1e3,
+                    step / step_ref,
+                    infer * 1e3,
+                    infer / infer_ref
+                );
+            }
+        }
+    }
+}

@@ -1,0 +1,74 @@
+//! Learner backends chosen by `learner.backend` in TOML: the ones this build has run,
+//! the others are refused with the cargo feature that adds them. CI runs this file
+//! with `--features burn` and `--features burn,tch` as well as without.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use imost::core::config::PipelineConfig;
+use imost::core::walk::Walk;
+use imost::pipeline::{RunOptions, run};
+
+/// configs/imost-footprint.toml (IDM + VAE) with `backend` replaced.
+fn config_on(backend: &str, learner: &str) -> PipelineConfig {
+    let path =
+        common::repo_file(if learner == "imost_vae" { "configs/imost-footprint.toml" } else { "configs/wvn.toml" });
+    let text =
+        std::fs::read_to_string(&path).unwrap().replace("backend = \"candle\"", &format!("backend = \"{backend}\""));
+    assert!(text.contains(&format!("backend = \"{backend}\"")), "the shipped config names its backend");
+    PipelineConfig::from_toml(&text, &path.display().to_string()).unwrap()
+}
+
+fn build_error(backend: &str) -> Option<String> {
+    config_on(backend, "imost_vae").build().err().map(|e| e.to_string())
+}
+
+#[test]
+fn an_unknown_backend_is_a_parse_error_naming_the_key() {
+    let path = common::repo_file("configs/wvn.toml");
+    let text = std::fs::read_to_string(&path).unwrap().replace("backend = \"candle\"", "backend = \"cuda\"");
+    let message = PipelineConfig::from_toml(&text, "wvn.toml").unwrap_err().to_string();
+    assert!(message.contains("learner.backend") && message.contains("candle"), "{message}");
+}
+
+#[test]
+fn backends_outside_this_build_name_their_feature() {
+    for (backend, linked) in [("burn", cfg!(feature = "burn")), ("tch", cfg!(feature = "tch"))] {
+        match build_error(backend) {
+            Some(message) => {
+                assert!(!linked, "{backend} is linked but failed: {message}");
+                assert!(message.contains(&format!("built without the `{backend}` backend")), "{message}");
+                assert!(message.contains(&format!("--features {backend}")), "{message}");
+            }
+            None => assert!(linked, "{backend} built although this build lacks it"),
+        }
+    }
+}
+
+/// Every linked backend runs both learners through the whole online loop, and the
+/// numbers agree with candle's to the conformance suite's tolerance.
+#[test]
+fn every_linked_backend_runs_the_pipeline_like_candle() {
+    let dir = tempfile::tempdir().unwrap();
+    let walk = Walk::open(&common::tiny_walk(dir.path())).unwrap();
+    for learner in ["wvn_mlp", "imost_vae"] {
+        let reference = run(
+            &config_on("candle", learner),
+            &walk,
+            &RunOptions { out: dir.path().join(format!("candle-{learner}")), quiet: true },
+        )
+        .unwrap();
+        for backend in imost::learners::linked_backends().into_iter().filter(|b| b.as_str() != "candle") {
+            let report = run(
+                &config_on(backend.as_str(), learner),
+                &walk,
+                &RunOptions { out: dir.path().join(format!("{backend}-{learner}")), quiet: true },
+            )
+            .unwrap();
+            let (auroc_a, auroc_b) = (reference.overall.auroc.unwrap(), report.overall.auroc.unwrap());
+            assert!((auroc_a - auroc_b).abs() < 0.01, "{learner} on {backend}: AUROC {auroc_b} vs candle {auroc_a}");
+            assert_eq!(report.stream.learner_steps, reference.stream.learner_steps);
+        }
+    }
+}

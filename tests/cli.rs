@@ -50,6 +50,7 @@ fn list_shows_every_plugin_sorted_per_trait() {
             "FeatureExtractor",
             "  lab_texture",
             "Annotator",
+            "  felzenszwalb_prompt",
             "  footprint",
             "Memory",
             "  fifo",

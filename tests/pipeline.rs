@@ -59,6 +59,7 @@ fn registry_lists_every_plugin_and_agrees_with_typetag() {
         listed,
         vec![
             (Family::Extractor, "lab_texture"),
+            (Family::Annotator, "felzenszwalb_prompt"),
             (Family::Annotator, "footprint"),
             (Family::Memory, "fifo"),
             (Family::Memory, "idm"),

@@ -29,8 +29,11 @@ enum Command {
     /// speed), `learners` (train step and inference per backend).
     Bench {
         /// Which benchmark.
-        #[arg(value_parser = ["memories", "sim", "learners"])]
+        #[arg(value_parser = ["memories", "sim", "learners", "annotators"])]
         which: String,
+        /// For `annotators`: a walk to measure on instead of renders of the five-scene walk.
+        #[arg(long)]
+        walk: Option<std::path::PathBuf>,
         /// For `learners`: the backends to compare (tch runs `setup-libtorch` first).
         #[arg(long, value_delimiter = ',', default_value = "candle,burn")]
         backends: Vec<String>,
@@ -54,10 +57,11 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::FetchTextures { out } => textures::fetch(&out),
         Command::SetupLibtorch { cache } => libtorch::setup(cache),
-        Command::Bench { which, backends } => {
+        Command::Bench { which, walk, backends } => {
             let (package, bench) = match which.as_str() {
                 "sim" => ("imost-sim", "render"),
                 "learners" => ("imost", "learners"),
+                "annotators" => ("imost", "annotators"),
                 _ => ("imost-memories", "idm"),
             };
             let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
@@ -76,6 +80,9 @@ fn main() -> anyhow::Result<()> {
                 if !features.is_empty() {
                     command.args(["--features", &features.join(",")]);
                 }
+            }
+            if let Some(walk) = walk {
+                command.env("IMOST_BENCH_WALK", std::path::absolute(walk)?);
             }
             let status = command.status()?;
             anyhow::ensure!(status.success(), "the {which} benchmark failed ({status})");

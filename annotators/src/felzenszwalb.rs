@@ -1,0 +1,133 @@
+//! Graph-based image segmentation (Felzenszwalb & Huttenlocher 2004): pixels are
+//! nodes, 8-neighbour edges weighted by the distance between their feature vectors;
+//! edges are taken in increasing weight and two components merge when the edge is no
+//! heavier than either component's internal difference plus `scale / size`. Small
+//! components are merged into a neighbour afterwards. The sorted edge list is shared,
+//! so several scales cost one sort.
+
+/// Union-find with component sizes and internal differences.
+struct Forest {
+    parent: Vec<u32>,
+    size: Vec<u32>,
+    internal: Vec<f32>,
+}
+
+impl Forest {
+    fn new(n: usize) -> Self {
+        Self { parent: (0..n as u32).collect(), size: vec![1; n], internal: vec![0.0; n] }
+    }
+
+    fn find(&mut self, mut x: u32) -> u32 {
+        while self.parent[x as usize] != x {
+            let grand = self.parent[self.parent[x as usize] as usize];
+            self.parent[x as usize] = grand;
+            x = grand;
+        }
+        x
+    }
+
+    fn union(&mut self, a: u32, b: u32, weight: f32) {
+        let (big, small) = if self.size[a as usize] >= self.size[b as usize] { (a, b) } else { (b, a) };
+        self.parent[small as usize] = big;
+        self.size[big as usize] += self.size[small as usize];
+        self.internal[big as usize] = weight;
+    }
+}
+
+/// Pixel features, pixel-major: `channels` values per pixel.
+#[derive(Debug, Clone)]
+pub struct PixelFeatures<'a> {
+    pub width: usize,
+    pub height: usize,
+    pub channels: usize,
+    pub values: &'a [f32],
+}
+
+/// The 8-neighbour edges of an image (each pair once), sorted by weight.
+pub fn sorted_edges(features: &PixelFeatures<'_>) -> Vec<(f32, u32, u32)> {
+    let (w, h, c) = (features.width, features.height, features.channels);
+    let at = |i: usize| &features.values[i * c..(i + 1) * c];
+    let distance = |a: usize, b: usize| at(a).iter().zip(at(b)).map(|(x, y)| (x - y) * (x - y)).sum::<f32>().sqrt();
+    let mut edges = Vec::with_capacity(4 * w * h);
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            let mut push = |j: usize| edges.push((distance(i, j), i as u32, j as u32));
+            if x + 1 < w {
+                push(i + 1);
+            }
+            if y + 1 < h {
+                push(i + w);
+                if x + 1 < w {
+                    push(i + w + 1);
+                }
+                if x > 0 {
+                    push(i + w - 1);
+                }
+            }
+        }
+    }
+    edges.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+    edges
+}
+
+/// One segmentation at `scale` (larger → larger segments), components under
+/// `min_size` pixels merged away. Returns (label per pixel, number of labels).
+pub fn segment(n: usize, edges: &[(f32, u32, u32)], scale: f32, min_size: usize) -> (Vec<u32>, usize) {
+    let mut forest = Forest::new(n);
+    for &(weight, a, b) in edges {
+        let (ra, rb) = (forest.find(a), forest.find(b));
+        if ra != rb {
+            let limit_a = forest.internal[ra as usize] + scale / forest.size[ra as usize] as f32;
+            let limit_b = forest.internal[rb as usize] + scale / forest.size[rb as usize] as f32;
+            if weight <= limit_a.min(limit_b) {
+                forest.union(ra, rb, weight);
+            }
+        }
+    }
+    for &(weight, a, b) in edges {
+        let (ra, rb) = (forest.find(a), forest.find(b));
+        if ra != rb && (forest.size[ra as usize] < min_size as u32 || forest.size[rb as usize] < min_size as u32) {
+            forest.union(ra, rb, weight);
+        }
+    }
+    let mut label_of_root = vec![u32::MAX; n];
+    let mut labels = vec![0u32; n];
+    let mut count = 0u32;
+    for (pixel, label) in labels.iter_mut().enumerate() {
+        let root = forest.find(pixel as u32) as usize;
+        if label_of_root[root] == u32::MAX {
+            label_of_root[root] = count;
+            count += 1;
+        }
+        *label = label_of_root[root];
+    }
+    (labels, count as usize)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 6×4 image: left half value 0, right half value 1, with faint noise.
+    fn halves() -> Vec<f32> {
+        (0..24).map(|i| if i % 6 < 3 { 0.01 * (i % 2) as f32 } else { 1.0 - 0.01 * (i % 3) as f32 }).collect()
+    }
+
+    #[test]
+    fn two_regions_give_two_segments_and_a_huge_scale_gives_one() {
+        let values = halves();
+        let features = PixelFeatures { width: 6, height: 4, channels: 1, values: &values };
+        let edges = sorted_edges(&features);
+        assert_eq!(edges.len(), 5 * 4 + 6 * 3 + 2 * 5 * 3);
+        let (labels, count) = segment(24, &edges, 0.5, 1);
+        assert_eq!(count, 2);
+        for (i, &label) in labels.iter().enumerate() {
+            assert_eq!(label, if i % 6 < 3 { labels[0] } else { labels[3] }, "pixel {i}");
+        }
+        assert_eq!(segment(24, &edges, 1000.0, 1).1, 1);
+        // Tiny components are merged into a neighbour.
+        let (_, count) = segment(24, &edges, 0.0, 13);
+        assert_eq!(count, 1);
+    }
+}

@@ -42,6 +42,11 @@ pub struct ImostVaeConfig {
     pub learning_rate: f64,
     /// Stored pixels drawn per node per step. Default 512: 8 nodes give 4096 rows a step.
     pub pixels_per_node: usize,
+    /// Anomaly-aware prediction: when positive, the predicted traversability p of a
+    /// pixel with reconstruction error r becomes p·exp(−r / anomaly_scale), so features
+    /// unlike any traversable ground seen are not called traversable. Default 0 (off,
+    /// the paper's prediction).
+    pub anomaly_scale: f32,
 }
 
 impl Default for ImostVaeConfig {
@@ -57,6 +62,7 @@ impl Default for ImostVaeConfig {
             unknown_weight: 0.0,
             learning_rate: 1e-3,
             pixels_per_node: 512,
+            anomaly_scale: 0.0,
         }
     }
 }
@@ -80,6 +86,7 @@ impl ImostVaeConfig {
             ("w_trav", self.w_trav),
             ("w_kl", self.w_kl),
             ("unknown_weight", self.unknown_weight),
+            ("anomaly_scale", self.anomaly_scale),
         ] {
             if !(value.is_finite() && value >= 0.0) {
                 return Err(ConfigError::invalid(key, format!("must be zero or positive, found {value}")));
@@ -97,6 +104,15 @@ impl ImostVaeConfig {
             imost_core::init::mlp(seed, "learner.vae.decoder", &[l, h, inputs]),
             imost_core::init::mlp(seed, "learner.vae.head", &[l, self.head_hidden, 1]),
         ]
+    }
+
+    /// Applies the anomaly-aware prediction (see `anomaly_scale`) in place; a no-op when off.
+    pub fn gate_by_anomaly(&self, traversability: &mut [f32], reconstruction: &[f32]) {
+        if self.anomaly_scale > 0.0 {
+            for (p, r) in traversability.iter_mut().zip(reconstruction) {
+                *p *= (-r / self.anomaly_scale).exp();
+            }
+        }
     }
 
     /// Per-row weights of the BCE: 1 for labelled rows, `unknown_weight` for unknown ones.
@@ -142,6 +158,16 @@ mod tests {
         assert_eq!(key(ImostVaeConfig { w_kl: -1.0, ..Default::default() }), Some("w_kl".into()));
         assert_eq!(key(ImostVaeConfig { learning_rate: 0.0, ..Default::default() }), Some("learning_rate".into()));
         assert_eq!(key(ImostVaeConfig::default()), None);
+    }
+
+    #[test]
+    fn the_anomaly_gate_only_lowers_poorly_reconstructed_pixels() {
+        let mut p = vec![0.9, 0.9];
+        ImostVaeConfig::default().gate_by_anomaly(&mut p, &[0.0, 5.0]);
+        assert_eq!(p, vec![0.9, 0.9], "off by default");
+        ImostVaeConfig { anomaly_scale: 1.0, ..Default::default() }.gate_by_anomaly(&mut p, &[0.0, 5.0]);
+        assert_eq!(p[0], 0.9);
+        assert!((p[1] - 0.9 * (-5.0f32).exp()).abs() < 1e-7);
     }
 
     #[test]

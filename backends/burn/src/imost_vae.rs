@@ -120,7 +120,8 @@ impl Learner for ImostVae {
     }
 
     fn predict(&self, features: &FeatureMap) -> imost_core::Result<ScoreMap> {
-        let (trav, _) = self.infer(features)?;
+        let (mut trav, reco) = self.infer(features)?;
+        self.config.gate_by_anomaly(&mut trav, &reco);
         ScoreMap::new(features.width(), features.height(), trav)
     }
 

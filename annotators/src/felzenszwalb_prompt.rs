@@ -161,21 +161,17 @@ impl FelzenszwalbPrompt {
 impl Annotator for FelzenszwalbPrompt {
     fn annotate(&self, image: &RgbImage, features: &FeatureMap, prompts: &FootprintPrompts) -> Result<Mask> {
         let (w, h) = (image.width() as usize, image.height() as usize);
-        let swath: Vec<usize> = prompts
-            .swath
-            .labels()
-            .iter()
-            .enumerate()
-            .filter(|(_, l)| **l == Label::Traversable)
-            .map(|(i, _)| i)
-            .collect();
-        if !prompts.points.iter().any(|p| p.positive) && swath.is_empty() {
+        if !prompts.points.iter().any(|p| p.positive) && prompts.swath.count(Label::Traversable) == 0 {
             return Ok(Mask::filled(w, h, Label::Unknown));
         }
         let candidates = self.candidates(image, features)?;
         let mut points = self.negative_points(w, h);
         points.extend(prompts.points.iter().copied());
         if self.config.swath_prompts > 0 && prompts.swath.width() == w {
+            let swath: Vec<usize> = (prompts.swath.labels().iter().enumerate())
+                .filter(|(_, l)| **l == Label::Traversable)
+                .map(|(i, _)| i)
+                .collect();
             let stride = swath.len().div_ceil(self.config.swath_prompts).max(1);
             points.extend(swath.iter().skip(stride / 2).step_by(stride).map(|&i| PromptPoint {
                 x: (i % w) as f64 + 0.5,

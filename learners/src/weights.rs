@@ -52,6 +52,38 @@ pub fn stack_layers(stack: &str, tensors: &[NamedTensor]) -> Vec<LinearInit> {
         .collect()
 }
 
+/// A backend's stack of layers as the weights file sees it.
+pub trait WeightStack {
+    /// Its tensors on the host, in the file layout.
+    fn export(&self) -> imost_core::Result<Vec<NamedTensor>>;
+
+    /// Replaces its weights by `tensors`, already checked against [`export`](Self::export)'s shapes.
+    fn import(&mut self, tensors: &[NamedTensor]) -> imost_core::Result<()>;
+}
+
+/// Writes the weights of `stacks` to one file.
+pub fn save_stacks(stacks: &[&dyn WeightStack], path: &Path) -> imost_core::Result<()> {
+    let mut tensors = Vec::new();
+    for stack in stacks {
+        tensors.extend(stack.export()?);
+    }
+    save(&tensors, path)
+}
+
+/// Restores weights written by any backend into `stacks`; a missing tensor or another
+/// shape is refused before any stack changes.
+pub fn load_stacks(stacks: &mut [&mut dyn WeightStack], path: &Path) -> imost_core::Result<()> {
+    let mut expected = Vec::new();
+    for stack in stacks.iter() {
+        expected.extend(stack.export()?);
+    }
+    let loaded = load(&expected, path)?;
+    for stack in stacks.iter_mut() {
+        stack.import(&loaded)?;
+    }
+    Ok(())
+}
+
 fn write_error(path: &Path, message: String) -> Error {
     Error::Parse { path: path.to_owned(), line: None, column: None, message }
 }

@@ -119,6 +119,7 @@ fn mean_colour(bytes: &[u8]) -> anyhow::Result<[f32; 3]> {
     Ok(sum.map(|s| s / n))
 }
 
-fn hex(bytes: &[u8]) -> String {
+/// Lower-case hex, as checksum lists write SHA-256 sums.
+pub(crate) fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }

@@ -131,10 +131,10 @@ impl Learner for ImostVae {
     }
 
     fn save(&self, path: &Path) -> imost_core::Result<()> {
-        crate::mlp::save(&[&self.encoder, &self.decoder, &self.head], path)
+        imost_learners::weights::save_stacks(&[&self.encoder, &self.decoder, &self.head], path)
     }
 
     fn load(&mut self, path: &Path) -> imost_core::Result<()> {
-        crate::mlp::load(&mut [&mut self.encoder, &mut self.decoder, &mut self.head], path, &self.device)
+        imost_learners::weights::load_stacks(&mut [&mut self.encoder, &mut self.decoder, &mut self.head], path)
     }
 }

@@ -5,7 +5,7 @@ use burn::optim::{Adam, AdamConfig, AdamState, Optimizer};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 use imost_core::init::LinearInit;
-use imost_learners::weights::NamedTensor;
+use imost_learners::weights::{NamedTensor, WeightStack};
 
 use crate::{host, matrix};
 
@@ -14,6 +14,8 @@ pub(crate) struct Mlp {
     name: &'static str,
     /// (weight out×in, bias 1×out), requiring gradients.
     layers: Vec<(Tensor<2>, Tensor<2>)>,
+    /// Where its parameters live, for re-creating them on import.
+    device: Device,
 }
 
 impl Mlp {
@@ -27,7 +29,7 @@ impl Mlp {
                 )
             })
             .collect();
-        Self { name, layers }
+        Self { name, layers, device: device.clone() }
     }
 
     /// `x` is rows × inputs.
@@ -46,7 +48,7 @@ impl Mlp {
     pub fn frozen(&self) -> Self {
         let layers =
             self.layers.iter().map(|(w, b)| (w.clone().without_autodiff(), b.clone().without_autodiff())).collect();
-        Self { name: self.name, layers }
+        Self { name: self.name, layers, device: self.device.clone() }
     }
 
     fn parameters_mut(&mut self) -> impl Iterator<Item = &mut Tensor<2>> {
@@ -56,9 +58,10 @@ impl Mlp {
     pub fn parameter_count(&self) -> usize {
         self.layers.len() * 2
     }
+}
 
-    /// Its weights on the host, in the shared file layout.
-    pub fn export(&self) -> imost_core::Result<Vec<NamedTensor>> {
+impl WeightStack for Mlp {
+    fn export(&self) -> imost_core::Result<Vec<NamedTensor>> {
         let layers = self
             .layers
             .iter()
@@ -70,10 +73,10 @@ impl Mlp {
         Ok(imost_learners::weights::stack_tensors(self.name, &layers))
     }
 
-    /// Replaces its weights by `tensors`, already checked against [`export`](Self::export)'s shapes.
-    pub fn import(&mut self, tensors: &[NamedTensor], device: &Device) {
+    fn import(&mut self, tensors: &[NamedTensor]) -> imost_core::Result<()> {
         let layers = imost_learners::weights::stack_layers(self.name, tensors);
-        *self = Self::new(self.name, &layers, device);
+        *self = Self::new(self.name, &layers, &self.device);
+        Ok(())
     }
 }
 
@@ -106,26 +109,4 @@ impl AdamStepper {
             }
         }
     }
-}
-
-/// Writes the weights of `mlps` to one file.
-pub(crate) fn save(mlps: &[&Mlp], path: &std::path::Path) -> imost_core::Result<()> {
-    let mut tensors = Vec::new();
-    for mlp in mlps {
-        tensors.extend(mlp.export()?);
-    }
-    imost_learners::weights::save(&tensors, path)
-}
-
-/// Restores weights written by any backend; a refused file changes nothing.
-pub(crate) fn load(mlps: &mut [&mut Mlp], path: &std::path::Path, device: &Device) -> imost_core::Result<()> {
-    let mut expected = Vec::new();
-    for mlp in mlps.iter() {
-        expected.extend(mlp.export()?);
-    }
-    let loaded = imost_learners::weights::load(&expected, path)?;
-    for mlp in mlps.iter_mut() {
-        mlp.import(&loaded, device);
-    }
-    Ok(())
 }

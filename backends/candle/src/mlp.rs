@@ -3,7 +3,7 @@
 
 use candle_core::{Device, Tensor, Var};
 use imost_core::init::LinearInit;
-use imost_learners::weights::NamedTensor;
+use imost_learners::weights::{NamedTensor, WeightStack};
 
 use crate::Result;
 
@@ -46,9 +46,10 @@ impl Mlp {
         }
         Ok(h)
     }
+}
 
-    /// Its weights on the host, in the shared file layout.
-    pub fn export(&self) -> Result<Vec<NamedTensor>> {
+impl WeightStack for Mlp {
+    fn export(&self) -> imost_core::Result<Vec<NamedTensor>> {
         let layers = self
             .layers
             .iter()
@@ -65,36 +66,15 @@ impl Mlp {
         Ok(imost_learners::weights::stack_tensors(self.name, &layers))
     }
 
-    /// Sets its weights from tensors already checked against [`export`](Self::export)'s shapes.
-    pub fn import(&self, tensors: &[NamedTensor]) -> Result<()> {
+    fn import(&mut self, tensors: &[NamedTensor]) -> imost_core::Result<()> {
         let layers = imost_learners::weights::stack_layers(self.name, tensors);
-        for ((w, b), l) in self.layers.iter().zip(layers) {
-            w.set(&Tensor::from_vec(l.weight, (l.outputs, l.inputs), w.device())?)?;
-            b.set(&Tensor::from_vec(l.bias, l.outputs, b.device())?)?;
-        }
-        Ok(())
+        let set = || -> Result<()> {
+            for ((w, b), l) in self.layers.iter().zip(layers) {
+                w.set(&Tensor::from_vec(l.weight, (l.outputs, l.inputs), w.device())?)?;
+                b.set(&Tensor::from_vec(l.bias, l.outputs, b.device())?)?;
+            }
+            Ok(())
+        };
+        set().map_err(Into::into)
     }
-}
-
-/// Writes the weights of `mlps` to one file.
-pub fn save(mlps: &[&Mlp], path: &std::path::Path) -> imost_core::Result<()> {
-    let mut tensors = Vec::new();
-    for mlp in mlps {
-        tensors.extend(mlp.export()?);
-    }
-    imost_learners::weights::save(&tensors, path)
-}
-
-/// Restores weights written by any backend; refuses missing tensors and other shapes,
-/// leaving the current weights untouched.
-pub fn load(mlps: &[&Mlp], path: &std::path::Path) -> imost_core::Result<()> {
-    let mut expected = Vec::new();
-    for mlp in mlps {
-        expected.extend(mlp.export()?);
-    }
-    let loaded = imost_learners::weights::load(&expected, path)?;
-    for mlp in mlps {
-        mlp.import(&loaded)?;
-    }
-    Ok(())
 }

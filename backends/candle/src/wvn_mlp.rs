@@ -100,10 +100,10 @@ impl Learner for WvnMlp {
     }
 
     fn save(&self, path: &Path) -> imost_core::Result<()> {
-        crate::mlp::save(&[&self.mlp], path)
+        imost_learners::weights::save_stacks(&[&self.mlp], path)
     }
 
     fn load(&mut self, path: &Path) -> imost_core::Result<()> {
-        crate::mlp::load(&[&self.mlp], path)
+        imost_learners::weights::load_stacks(&mut [&mut self.mlp], path)
     }
 }

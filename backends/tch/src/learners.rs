@@ -6,7 +6,7 @@ use imost_core::init::LinearInit;
 use imost_core::{FeatureMap, ImageNode, Label, Learner, ScoreMap, TrainReport};
 use imost_learners::batch::{PixelBatch, check_loss, infer_chunked};
 use imost_learners::imost_vae::{LOGVAR_LIMIT, STACKS, draw_eps};
-use imost_learners::weights::NamedTensor;
+use imost_learners::weights::{NamedTensor, WeightStack, load_stacks, save_stacks};
 use imost_learners::{BackendName, ImostVaeConfig, LearnerSpec, WvnMlpConfig, adam, wvn_mlp};
 use rand::RngCore;
 use tch::nn::{self, OptimizerConfig};
@@ -62,7 +62,9 @@ impl Mlp {
         }
         h
     }
+}
 
+impl WeightStack for Mlp {
     fn export(&self) -> imost_core::Result<Vec<NamedTensor>> {
         let layers = self
             .layers
@@ -75,7 +77,7 @@ impl Mlp {
         Ok(imost_learners::weights::stack_tensors(self.name, &layers))
     }
 
-    fn import(&mut self, tensors: &[NamedTensor]) {
+    fn import(&mut self, tensors: &[NamedTensor]) -> imost_core::Result<()> {
         let layers = imost_learners::weights::stack_layers(self.name, tensors);
         tch::no_grad(|| {
             for ((w, b), l) in self.layers.iter_mut().zip(layers) {
@@ -83,6 +85,7 @@ impl Mlp {
                 b.copy_(&Tensor::from_slice(&l.bias));
             }
         });
+        Ok(())
     }
 }
 
@@ -91,26 +94,6 @@ fn optimiser(vs: &nn::VarStore, learning_rate: f64) -> imost_core::Result<nn::Op
     nn::Adam { beta1: adam::BETA1, beta2: adam::BETA2, wd: 0.0, eps: adam::EPSILON, amsgrad: false }
         .build(vs, learning_rate)
         .map_err(backend_error)
-}
-
-fn save(mlps: &[&Mlp], path: &Path) -> imost_core::Result<()> {
-    let mut tensors = Vec::new();
-    for mlp in mlps {
-        tensors.extend(mlp.export()?);
-    }
-    imost_learners::weights::save(&tensors, path)
-}
-
-fn load(mlps: &mut [&mut Mlp], path: &Path) -> imost_core::Result<()> {
-    let mut expected = Vec::new();
-    for mlp in mlps.iter() {
-        expected.extend(mlp.export()?);
-    }
-    let loaded = imost_learners::weights::load(&expected, path)?;
-    for mlp in mlps.iter_mut() {
-        mlp.import(&loaded);
-    }
-    Ok(())
 }
 
 /// Mean over columns, one value per row.
@@ -195,11 +178,11 @@ impl Learner for WvnMlp {
     }
 
     fn save(&self, path: &Path) -> imost_core::Result<()> {
-        save(&[&self.mlp], path)
+        save_stacks(&[&self.mlp], path)
     }
 
     fn load(&mut self, path: &Path) -> imost_core::Result<()> {
-        load(&mut [&mut self.mlp], path)
+        load_stacks(&mut [&mut self.mlp], path)
     }
 }
 
@@ -315,11 +298,11 @@ impl Learner for ImostVae {
     }
 
     fn save(&self, path: &Path) -> imost_core::Result<()> {
-        save(&[&self.encoder, &self.decoder, &self.head], path)
+        save_stacks(&[&self.encoder, &self.decoder, &self.head], path)
     }
 
     fn load(&mut self, path: &Path) -> imost_core::Result<()> {
-        load(&mut [&mut self.encoder, &mut self.decoder, &mut self.head], path)
+        load_stacks(&mut [&mut self.encoder, &mut self.decoder, &mut self.head], path)
     }
 }
 

@@ -16,8 +16,12 @@ use imost::core::walk::Walk;
 use imost::core::{Label, Pose};
 
 /// The annotators compared, as their TOML tables.
-const ANNOTATORS: [(&str, &str); 2] =
-    [("footprint", "kind = \"footprint\""), ("felzenszwalb_prompt", "kind = \"felzenszwalb_prompt\"")];
+const ANNOTATORS: [(&str, &str); 4] = [
+    ("footprint", "kind = \"footprint\""),
+    ("slic", "kind = \"slic\""),
+    ("knn", "kind = \"knn\""),
+    ("felzenszwalb_prompt", "kind = \"felzenszwalb_prompt\""),
+];
 
 fn walks() -> Vec<(String, PathBuf, Option<tempfile::TempDir>)> {
     if let Some(path) = std::env::var_os("IMOST_BENCH_WALK") {
@@ -75,11 +79,16 @@ fn main() {
                     .collect()
             })
             .unwrap_or_default();
-        let list: Vec<(String, String)> = if custom.is_empty() {
+        let mut list: Vec<(String, String)> = if custom.is_empty() {
             ANNOTATORS.iter().map(|(l, t)| ((*l).to_owned(), (*t).to_owned())).collect()
         } else {
             custom
         };
+        // IMOST_BENCH_FASTSAM=<model.onnx> adds FastSAM (needs `--features ort`).
+        if let Some(model) = std::env::var_os("IMOST_BENCH_FASTSAM") {
+            let model = PathBuf::from(model).display().to_string().replace('\\', "\\\\");
+            list.push(("fastsam".to_owned(), format!("kind = \"fastsam\"\nmodel = \"{model}\"")));
+        }
         for (label, table) in &list {
             let config: Box<dyn AnnotatorConfig> = toml::from_str(table).expect("a valid annotator table");
             let label = label.as_str();

@@ -20,6 +20,8 @@ pub use imost_extractors as extractors;
 pub use imost_learners as learners;
 pub use imost_memories as memories;
 pub use imost_memory_reservoir as memory_reservoir;
+#[cfg(feature = "ort")]
+pub use imost_ort as ort;
 pub use imost_sim as sim;
 #[cfg(feature = "tch")]
 pub use imost_tch as tch;

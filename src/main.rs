@@ -100,6 +100,10 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
             }
             let linked: Vec<&str> = imost::learners::linked_backends().iter().map(|b| b.as_str()).collect();
             println!("Learner backends in this build (learner.backend = ...): {}", linked.join(", "));
+            let runtimes: Vec<&str> = imost::core::model::linked_runtimes().into_iter().map(|r| r.as_str()).collect();
+            let runtimes =
+                if runtimes.is_empty() { "none (build with --features ort)".to_owned() } else { runtimes.join(", ") };
+            println!("Model runtimes in this build (runtime = ...): {runtimes}");
             Ok(())
         }
         Command::Sim { walk, out, width, height, frames_scale, textures, contact_sheet } => {

@@ -7,11 +7,10 @@
 
 use imost_core::config::{AnnotatorConfig, BuildContext};
 use imost_core::error::require_at_least;
-use imost_core::footprint::PromptPoint;
 use imost_core::{Annotator, ConfigError, Error, FeatureMap, FootprintPrompts, Label, Mask, Result, RgbImage};
 
 use crate::felzenszwalb::{PixelFeatures, segment, sorted_edges};
-use crate::prompt::{Candidates, select};
+use crate::prompt::{Candidates, Outside, has_positive, prompt_points, select};
 
 /// `kind = "felzenszwalb_prompt"`.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -39,14 +38,6 @@ pub struct FelzenszwalbPromptConfig {
     /// Pixels outside the prompted union: `not_traversable` (default; FastSAM's masks
     /// label every pixel, as in the paper) or `unknown`.
     pub outside: Outside,
-}
-
-/// How pixels outside the selected masks are labelled.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Outside {
-    NotTraversable,
-    Unknown,
 }
 
 impl Default for FelzenszwalbPromptConfig {
@@ -146,51 +137,24 @@ impl FelzenszwalbPrompt {
         }
         Ok(candidates)
     }
-
-    fn negative_points(&self, w: usize, h: usize) -> Vec<PromptPoint> {
-        let rows = (h as f64 * self.config.negative_top_fraction).floor() as usize;
-        let step = (w / 8).max(1);
-        (0..rows.min(h))
-            .step_by(step)
-            .flat_map(|y| (step / 2..w).step_by(step).map(move |x| (x, y)))
-            .map(|(x, y)| PromptPoint { x: x as f64 + 0.5, y: y as f64 + 0.5, positive: false })
-            .collect()
-    }
 }
 
 impl Annotator for FelzenszwalbPrompt {
     fn annotate(&self, image: &RgbImage, features: &FeatureMap, prompts: &FootprintPrompts) -> Result<Mask> {
         let (w, h) = (image.width() as usize, image.height() as usize);
-        if !prompts.points.iter().any(|p| p.positive) && prompts.swath.count(Label::Traversable) == 0 {
+        if !has_positive(prompts) {
             return Ok(Mask::filled(w, h, Label::Unknown));
         }
         let candidates = self.candidates(image, features)?;
-        let mut points = self.negative_points(w, h);
-        points.extend(prompts.points.iter().copied());
-        if self.config.swath_prompts > 0 && prompts.swath.width() == w {
-            let swath: Vec<usize> = (prompts.swath.labels().iter().enumerate())
-                .filter(|(_, l)| **l == Label::Traversable)
-                .map(|(i, _)| i)
-                .collect();
-            let stride = swath.len().div_ceil(self.config.swath_prompts).max(1);
-            points.extend(swath.iter().skip(stride / 2).step_by(stride).map(|&i| PromptPoint {
-                x: (i % w) as f64 + 0.5,
-                y: (i / w) as f64 + 0.5,
-                positive: true,
-            }));
-        }
-        let selected = select(&candidates, &points);
-        let outside = match self.config.outside {
-            Outside::NotTraversable => Label::NotTraversable,
-            Outside::Unknown => Label::Unknown,
-        };
-        Mask::new(w, h, selected.into_iter().map(|s| if s { Label::Traversable } else { outside }).collect())
+        let points = prompt_points(prompts, w, h, self.config.negative_top_fraction, self.config.swath_prompts);
+        self.config.outside.mask(w, h, &select(&candidates, &points))
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use imost_core::footprint::PromptPoint;
     use imost_core::image::Rgb;
 
     /// A 32×24 image: grey ground in the bottom half, green above.

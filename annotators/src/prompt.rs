@@ -6,6 +6,7 @@
 //! override larger ones. Shared by the FastSAM annotator and the embedded segmenter.
 
 use imost_core::footprint::PromptPoint;
+use imost_core::{FootprintPrompts, Label, Mask, Result};
 
 /// Candidate masks over a `width`×`height` image, each a list of pixel indices (y·w + x).
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -37,6 +38,63 @@ impl Candidates {
             }
         }
     }
+}
+
+/// How pixels outside the selected masks are labelled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outside {
+    NotTraversable,
+    Unknown,
+}
+
+impl Outside {
+    /// The mask of a selection: traversable where selected, this label elsewhere.
+    pub fn mask(self, width: usize, height: usize, selected: &[bool]) -> Result<Mask> {
+        let outside = match self {
+            Self::NotTraversable => Label::NotTraversable,
+            Self::Unknown => Label::Unknown,
+        };
+        Mask::new(width, height, selected.iter().map(|&s| if s { Label::Traversable } else { outside }).collect())
+    }
+}
+
+/// The prompt points of one frame: optional negatives on a grid over the top
+/// `negative_top_fraction` of the image (sky, walls) first, then the projected foot
+/// centres, then `swath_prompts` positives taken evenly from the footprint swath.
+pub fn prompt_points(
+    prompts: &FootprintPrompts,
+    width: usize,
+    height: usize,
+    negative_top_fraction: f64,
+    swath_prompts: usize,
+) -> Vec<PromptPoint> {
+    let rows = (height as f64 * negative_top_fraction).floor() as usize;
+    let step = (width / 8).max(1);
+    let mut points: Vec<PromptPoint> = (0..rows.min(height))
+        .step_by(step)
+        .flat_map(|y| (step / 2..width).step_by(step).map(move |x| (x, y)))
+        .map(|(x, y)| PromptPoint { x: x as f64 + 0.5, y: y as f64 + 0.5, positive: false })
+        .collect();
+    points.extend(prompts.points.iter().copied());
+    if swath_prompts > 0 && (prompts.swath.width(), prompts.swath.height()) == (width, height) {
+        let swath: Vec<usize> = (prompts.swath.labels().iter().enumerate())
+            .filter(|(_, l)| **l == Label::Traversable)
+            .map(|(i, _)| i)
+            .collect();
+        let stride = swath.len().div_ceil(swath_prompts).max(1);
+        points.extend(swath.iter().skip(stride / 2).step_by(stride).map(|&i| PromptPoint {
+            x: (i % width) as f64 + 0.5,
+            y: (i / width) as f64 + 0.5,
+            positive: true,
+        }));
+    }
+    points
+}
+
+/// Whether a frame has any positive prompt at all (without one, an annotator has no opinion).
+pub fn has_positive(prompts: &FootprintPrompts) -> bool {
+    prompts.points.iter().any(|p| p.positive) || prompts.swath.count(Label::Traversable) > 0
 }
 
 /// The pixel index of a prompt point, if it lies on the image.

@@ -16,6 +16,7 @@ pub mod learner;
 pub mod mask;
 pub mod memory;
 pub mod metrics;
+pub mod model;
 pub mod node;
 pub mod walk;
 

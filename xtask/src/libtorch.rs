@@ -13,33 +13,32 @@
 //! `burn-tch` → `torch-sys 0.22`, and Cargo allows one `links = "tch"` crate per lock
 //! file, so the workspace cannot take tch 0.26 / torch 2.13 while it has burn 0.22.
 
-use std::io::Read as _;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
-use anyhow::{Context as _, bail, ensure};
-use sha2::{Digest, Sha256};
+use anyhow::{Context as _, ensure};
+
+use crate::wheels::{self, Wheel};
 
 /// The libtorch version tch 0.22's torch-sys expects.
 pub const TORCH_VERSION: &str = "2.9.0";
 
-/// (requirement, wheel file, sha256) of each wheel, as PyPI serves them.
-const WHEELS: [(&str, &str, &str); 3] = [
-    (
-        "torch==2.9.0",
-        "torch-2.9.0-cp311-cp311-manylinux_2_28_x86_64.whl",
-        "51de31219c97c51cf4bf2be94d622e3deb5dcc526c6dc00e97c17eaec0fc1d67",
-    ),
-    (
-        "nvidia-cuda-runtime-cu12==12.8.90",
-        "nvidia_cuda_runtime_cu12-12.8.90-py3-none-manylinux2014_x86_64.manylinux_2_17_x86_64.whl",
-        "adade8dcbd0edf427b7204d480d6066d33902cab2a4707dcfc48a2d0fd44ab90",
-    ),
-    (
-        "nvidia-cuda-cupti-cu12==12.8.90",
-        "nvidia_cuda_cupti_cu12-12.8.90-py3-none-manylinux2014_x86_64.manylinux_2_17_x86_64.whl",
-        "ea0cb07ebda26bb9b29ba82cda34849e73c166c18162d3913575b0c9db9a6182",
-    ),
+/// The wheels, as PyPI serves them.
+const WHEELS: [Wheel; 3] = [
+    Wheel {
+        requirement: "torch==2.9.0",
+        file: "torch-2.9.0-cp311-cp311-manylinux_2_28_x86_64.whl",
+        sha256: "51de31219c97c51cf4bf2be94d622e3deb5dcc526c6dc00e97c17eaec0fc1d67",
+    },
+    Wheel {
+        requirement: "nvidia-cuda-runtime-cu12==12.8.90",
+        file: "nvidia_cuda_runtime_cu12-12.8.90-py3-none-manylinux2014_x86_64.manylinux_2_17_x86_64.whl",
+        sha256: "adade8dcbd0edf427b7204d480d6066d33902cab2a4707dcfc48a2d0fd44ab90",
+    },
+    Wheel {
+        requirement: "nvidia-cuda-cupti-cu12==12.8.90",
+        file: "nvidia_cuda_cupti_cu12-12.8.90-py3-none-manylinux2014_x86_64.manylinux_2_17_x86_64.whl",
+        sha256: "ea0cb07ebda26bb9b29ba82cda34849e73c166c18162d3913575b0c9db9a6182",
+    },
 ];
 
 /// Files taken from each wheel: (path in the wheel, name in `lib/`).
@@ -50,18 +49,6 @@ const LIBRARIES: [(usize, &str, &str); 5] = [
     (1, "nvidia/cuda_runtime/lib/libcudart.so.12", "libcudart.so.12"),
     (2, "nvidia/cuda_cupti/lib/libcupti.so.12", "libcupti.so.12"),
 ];
-
-/// The cache: `$IMOST_CACHE`, else `$XDG_CACHE_HOME/imost`, else `~/.cache/imost`.
-pub fn cache_dir() -> anyhow::Result<PathBuf> {
-    if let Some(dir) = std::env::var_os("IMOST_CACHE") {
-        return Ok(PathBuf::from(dir));
-    }
-    if let Some(dir) = std::env::var_os("XDG_CACHE_HOME") {
-        return Ok(PathBuf::from(dir).join("imost"));
-    }
-    let home = std::env::var_os("HOME").context("neither IMOST_CACHE nor HOME is set")?;
-    Ok(PathBuf::from(home).join(".cache/imost"))
-}
 
 /// Fetches (or reuses) libtorch and prints the environment to export on stdout.
 pub fn setup(cache: Option<PathBuf>) -> anyhow::Result<()> {
@@ -75,7 +62,7 @@ pub fn setup(cache: Option<PathBuf>) -> anyhow::Result<()> {
 pub fn environment(cache: Option<PathBuf>) -> anyhow::Result<Vec<(&'static str, String)>> {
     let cache = match cache {
         Some(dir) => dir,
-        None => cache_dir()?,
+        None => wheels::cache_dir()?,
     };
     let target = cache.join(format!("libtorch-{TORCH_VERSION}-cpu"));
     let marker = target.join(".complete");
@@ -95,19 +82,7 @@ pub fn environment(cache: Option<PathBuf>) -> anyhow::Result<Vec<(&'static str, 
 }
 
 fn install(cache: &Path, target: &Path) -> anyhow::Result<()> {
-    let wheels = cache.join("wheels");
-    std::fs::create_dir_all(&wheels).with_context(|| format!("cannot create {}", wheels.display()))?;
-    let mut paths = Vec::new();
-    for (requirement, file, sha256) in WHEELS {
-        let path = wheels.join(file);
-        if !(path.exists() && digest(&path)? == sha256) {
-            download(requirement, &wheels)?;
-        }
-        ensure!(path.exists(), "pip did not write {} for {requirement}", path.display());
-        let found = digest(&path)?;
-        ensure!(found == sha256, "{} has sha256 {found}, expected {sha256}", path.display());
-        paths.push(path);
-    }
+    let paths = wheels::fetch(cache, &WHEELS)?;
 
     // Unpack into a fresh folder beside the target, then rename: a half-done set-up is never used.
     let staging = target.with_extension("partial");
@@ -129,11 +104,7 @@ fn install(cache: &Path, target: &Path) -> anyhow::Result<()> {
     }
     ensure!(headers > 1000, "the torch wheel held only {headers} headers");
     for (wheel, inside, name) in LIBRARIES {
-        let mut archive = zip::ZipArchive::new(std::fs::File::open(&paths[wheel])?)?;
-        let mut entry = archive.by_name(inside).with_context(|| format!("{inside} is not in {}", WHEELS[wheel].1))?;
-        let mut bytes = Vec::with_capacity(entry.size() as usize);
-        entry.read_to_end(&mut bytes)?;
-        std::fs::write(staging.join("lib").join(name), bytes)?;
+        std::fs::write(staging.join("lib").join(name), wheels::read_member(&paths[wheel], inside)?)?;
     }
     let lib = staging.join("lib");
     std::os::unix::fs::symlink("libtorch_cpu.so", lib.join("libtorch.so"))?;
@@ -143,34 +114,4 @@ fn install(cache: &Path, target: &Path) -> anyhow::Result<()> {
     std::fs::rename(&staging, target)?;
     eprintln!("setup-libtorch: libtorch {TORCH_VERSION} (CPU) in {} ({headers} headers)", target.display());
     Ok(())
-}
-
-fn download(requirement: &str, into: &Path) -> anyhow::Result<()> {
-    eprintln!("setup-libtorch: pip download {requirement}");
-    let status = Command::new("python3")
-        .args(["-m", "pip", "download", "--no-deps", "--only-binary=:all:", "--python-version", "3.11"])
-        .args(["--platform", "manylinux_2_28_x86_64", "--platform", "manylinux_2_17_x86_64"])
-        .args(["--platform", "manylinux2014_x86_64", "--disable-pip-version-check", "--quiet", "-d"])
-        .arg(into)
-        .arg(requirement)
-        .status()
-        .context("cannot run `python3 -m pip` (pip is needed to fetch wheels from PyPI)")?;
-    if !status.success() {
-        bail!("pip download {requirement} failed ({status})");
-    }
-    Ok(())
-}
-
-fn digest(path: &Path) -> anyhow::Result<String> {
-    let mut file = std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
-    let mut hasher = Sha256::new();
-    let mut buffer = vec![0u8; 1 << 20];
-    loop {
-        let read = file.read(&mut buffer)?;
-        if read == 0 {
-            break;
-        }
-        hasher.update(&buffer[..read]);
-    }
-    Ok(crate::textures::hex(&hasher.finalize()))
 }

@@ -5,12 +5,15 @@
 //!   lints). The same checks run as a `#[test]`, so `cargo test` enforces them too.
 //! - `fetch-textures`: the richer ground textures (Debian's extremetuxracer-data).
 //! - `setup-libtorch`: libtorch for the `tch` backend, from PyPI, cached outside the clone.
+//! - `setup-onnxruntime`: onnxruntime for the `ort` backend, from PyPI, cached likewise.
 //! - `bench memories|sim|learners`: IDM insert and sample cost; simulator render speed;
 //!   learner step and inference time per backend.
 
 mod libtorch;
+mod onnxruntime;
 mod textures;
 mod tidy;
+mod wheels;
 
 use clap::{Parser, Subcommand};
 
@@ -45,6 +48,13 @@ enum Command {
         #[arg(long)]
         cache: Option<std::path::PathBuf>,
     },
+    /// Fetch onnxruntime (CPU) for the `ort` backend from PyPI with pip, into the cache;
+    /// prints the `export ORT_DYLIB_PATH=...` line to eval.
+    SetupOnnxruntime {
+        /// Cache folder instead of the default.
+        #[arg(long)]
+        cache: Option<std::path::PathBuf>,
+    },
     /// Fetch the richer texture set with apt (never committed).
     FetchTextures {
         /// Where to put the textures, their licence and materials.toml.
@@ -57,6 +67,7 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::FetchTextures { out } => textures::fetch(&out),
         Command::SetupLibtorch { cache } => libtorch::setup(cache),
+        Command::SetupOnnxruntime { cache } => onnxruntime::setup(cache),
         Command::Bench { which, walk, backends } => {
             let (package, bench) = match which.as_str() {
                 "sim" => ("imost-sim", "render"),

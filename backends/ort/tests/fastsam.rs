@@ -35,7 +35,8 @@ fn image() -> RgbImage {
 fn annotate(points: &[(f64, f64, bool)]) -> imost_core::Mask {
     let mut prompts = FootprintPrompts::empty(32, 24);
     prompts.points.extend(points.iter().map(|&(x, y, positive)| PromptPoint { x, y, positive }));
-    build(&tiny()).unwrap().annotate(&image(), &FeatureMap::zeros(1, 24, 32), &prompts).unwrap()
+    let annotator = build(&tiny()).expect("the fixture builds");
+    annotator.annotate(&image(), &FeatureMap::zeros(1, 24, 32), &prompts).expect("annotates")
 }
 
 #[test]

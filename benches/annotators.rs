@@ -28,20 +28,33 @@ fn walks() -> Vec<(String, PathBuf, Option<tempfile::TempDir>)> {
         let path = PathBuf::from(path);
         return vec![(path.display().to_string(), path, None)];
     }
-    [(224u32, 224u32), (640, 480)]
-        .into_iter()
+    // IMOST_BENCH_SIZES="224x224,640x480" (the default) picks the render sizes.
+    let sizes = std::env::var("IMOST_BENCH_SIZES").unwrap_or_else(|_| "224x224,640x480".to_owned());
+    // IMOST_BENCH_FRAMES_SCALE (default 0.1) thins the walk's frames.
+    let frames_scale: f64 =
+        std::env::var("IMOST_BENCH_FRAMES_SCALE").map_or(0.1, |v| v.parse().expect("a frames scale"));
+    sizes
+        .split(',')
+        .map(|size| {
+            let (w, h) = size.trim().split_once('x').expect("sizes look like 224x224");
+            (w.parse::<u32>().expect("a width"), h.parse::<u32>().expect("a height"))
+        })
         .map(|(w, h)| {
             let dir = tempfile::tempdir().expect("a scratch folder");
-            let plan = imost::sim::builtin_walk("five-scenes").expect("the built-in walk").scaled(w, h, 0.1);
+            let plan = imost::sim::builtin_walk("five-scenes").expect("the built-in walk").scaled(w, h, frames_scale);
             plan.render(dir.path(), None).expect("the simulator renders");
-            (format!("five-scenes ×0.1 at {w}×{h}"), dir.path().to_owned(), Some(dir))
+            (format!("five-scenes ×{frames_scale} at {w}×{h}"), dir.path().to_owned(), Some(dir))
         })
         .collect()
 }
 
 fn main() {
     println!("annotators: IoU of the traversable mask against ground truth on train frames; ms per frame (median)");
-    println!("{:<34} {:<20} {:>7} {:>7} {:>7} {:>8}", "walk", "annotator", "IoU", "prec", "recall", "ms");
+    println!("(prompted: frames with a positive footprint prompt; IoU@prompted: IoU over those frames only)");
+    println!(
+        "{:<34} {:<20} {:>7} {:>7} {:>7} {:>9} {:>11} {:>8}",
+        "walk", "annotator", "IoU", "prec", "recall", "prompted", "IoU@prompted", "ms"
+    );
     for (name, path, _keep) in walks() {
         let walk = Walk::open(&path).expect("a readable walk");
         let extractor: Box<dyn ExtractorConfig> =
@@ -95,23 +108,41 @@ fn main() {
             let ctx = BuildContext { seed: 0, feature_channels: extractor.channels() };
             let annotator = config.build(&ctx).expect("builds");
             let mut metrics = MetricsAccumulator::new();
+            let mut prompted_metrics = MetricsAccumulator::new();
+            let mut prompted = 0usize;
             let mut times = Vec::new();
-            for (image, features, prompts, truth) in &inputs {
+            // IMOST_BENCH_DUMP=<folder> writes image | truth | mask overlays of every frame.
+            let dump = std::env::var_os("IMOST_BENCH_DUMP").map(PathBuf::from);
+            for (index, (image, features, prompts, truth)) in inputs.iter().enumerate() {
                 let start = Instant::now();
                 let mask = annotator.annotate(image, features, prompts).expect("annotates");
                 times.push(start.elapsed().as_secs_f64());
+                if let Some(folder) = &dump {
+                    std::fs::create_dir_all(folder).expect("the dump folder");
+                    let (w, h) = (mask.width(), mask.height());
+                    let scores = mask.labels().iter().map(|l| f32::from(u8::from(*l == Label::Traversable))).collect();
+                    let scores = imost::core::ScoreMap::new(w, h, scores).expect("mask-sized scores");
+                    let path = folder.join(format!("{label}-{w}x{h}-{index:03}.png"));
+                    imost::overlay::write_overlay(&path, image, truth, &scores).expect("writes the overlay");
+                }
                 let scores: Vec<f32> =
                     mask.labels().iter().map(|l| f32::from(u8::from(*l == Label::Traversable))).collect();
                 metrics.push(&scores, truth.labels()).expect("same size");
+                if prompts.points.iter().any(|p| p.positive) || prompts.swath.count(Label::Traversable) > 0 {
+                    prompted += 1;
+                    prompted_metrics.push(&scores, truth.labels()).expect("same size");
+                }
             }
             times.sort_by(f64::total_cmp);
             let m = metrics.finish();
             let show = |v: Option<f64>| v.map_or("–".to_owned(), |v| format!("{v:.4}"));
             println!(
-                "{name:<34} {label:<20} {:>7} {:>7} {:>7} {:>8.2}",
+                "{name:<34} {label:<20} {:>7} {:>7} {:>7} {:>9} {:>11} {:>8.2}",
                 show(m.iou),
                 show(m.precision),
                 show(m.recall),
+                format!("{prompted}/{}", inputs.len()),
+                show(prompted_metrics.finish().iou),
                 times.get(times.len() / 2).copied().unwrap_or(0.0) * 1e3
             );
         }

@@ -1,6 +1,6 @@
 //! Learner backends chosen by `learner.backend` in TOML: the ones this build has run,
 //! the others are refused with the cargo feature that adds them. CI runs this file
-//! with `--features burn` and `--features burn,tch` as well as without.
+//! with `--features burn,tch,ort` as well as without; FastSAM runs where `ort` is linked.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -71,4 +71,27 @@ fn every_linked_backend_runs_the_pipeline_like_candle() {
             assert_eq!(report.stream.learner_steps, reference.stream.learner_steps);
         }
     }
+}
+
+/// With the ort runtime linked, FastSAM (the tiny fixture model) annotates a whole run;
+/// without it, the FastSAM config is refused naming the feature.
+#[test]
+fn fastsam_runs_the_pipeline_where_the_ort_runtime_is_linked() {
+    let path = common::repo_file("configs/imost.toml");
+    let fixture = common::repo_file("backends/ort/tests/fixtures/fastsam_tiny.onnx");
+    let text = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace("\"models/FastSAM-x.onnx\"", &format!("{:?}", fixture.display().to_string()))
+        .replace("image_size = 1024", "image_size = 64");
+    let config = PipelineConfig::from_toml(&text, "imost.toml").unwrap();
+    if !cfg!(feature = "ort") {
+        let message = config.build().err().map(|e| e.to_string()).unwrap_or_default();
+        assert!(message.contains("`annotator.runtime`") && message.contains("--features ort"), "{message}");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let walk = Walk::open(&common::tiny_walk(dir.path())).unwrap();
+    let report = run(&config, &walk, &RunOptions { out: dir.path().join("fastsam"), quiet: true }).unwrap();
+    assert!(report.stream.learner_steps > 0, "FastSAM's masks fed the learner");
+    assert!(report.overall.auroc.is_some());
 }

@@ -33,7 +33,11 @@ fn list_shows_every_plugin_sorted_per_trait() {
     let mut expected = vec!["candle"];
     expected.extend(cfg!(feature = "burn").then_some("burn"));
     expected.extend(cfg!(feature = "tch").then_some("tch"));
-    assert_eq!(backends.split(':').nth(1).map(str::trim), Some(expected.join(", ").as_str()), "{backends}");
+    let value = |line: Option<&str>| line.and_then(|l| l.split_once("): ")).map(|(_, v)| v.trim().to_owned());
+    let mut lines = backends.lines();
+    assert_eq!(value(lines.next()), Some(expected.join(", ")), "{backends}");
+    let runtimes = if cfg!(feature = "ort") { "ort" } else { "none (build with --features ort)" };
+    assert_eq!(value(lines.next()).as_deref(), Some(runtimes), "{backends}");
     let kinds: Vec<String> = plugins
         .lines()
         .map(|line| {
@@ -50,8 +54,11 @@ fn list_shows_every_plugin_sorted_per_trait() {
             "FeatureExtractor",
             "  lab_texture",
             "Annotator",
+            "  fastsam",
             "  felzenszwalb_prompt",
             "  footprint",
+            "  knn",
+            "  slic",
             "Memory",
             "  fifo",
             "  idm",

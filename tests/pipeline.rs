@@ -46,7 +46,19 @@ fn every_shipped_config_parses_and_builds() {
     for entry in std::fs::read_dir(repo_file("configs")).unwrap() {
         let path = entry.unwrap().path();
         let config = PipelineConfig::from_file(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        config.build().unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let text = std::fs::read_to_string(&path).unwrap();
+        match config.build() {
+            // A config naming a user-supplied model builds where the model is; here it
+            // must fail saying what is missing.
+            Err(e) if text.contains("kind = \"fastsam\"") => {
+                let message = e.to_string();
+                let missing = if cfg!(feature = "ort") { "FastSAM-x.onnx" } else { "--features ort" };
+                assert!(message.contains(missing), "{}: {message}", path.display());
+            }
+            built => {
+                built.unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            }
+        }
     }
     let embedded = PipelineConfig::from_toml(imost::DEFAULT_CONFIG, "embedded").unwrap();
     assert_eq!(embedded.name, "wvn");
@@ -59,8 +71,11 @@ fn registry_lists_every_plugin_and_agrees_with_typetag() {
         listed,
         vec![
             (Family::Extractor, "lab_texture"),
+            (Family::Annotator, "fastsam"),
             (Family::Annotator, "felzenszwalb_prompt"),
             (Family::Annotator, "footprint"),
+            (Family::Annotator, "knn"),
+            (Family::Annotator, "slic"),
             (Family::Memory, "fifo"),
             (Family::Memory, "idm"),
             (Family::Memory, "reservoir"),
@@ -70,17 +85,35 @@ fn registry_lists_every_plugin_and_agrees_with_typetag() {
         ]
     );
     // Every listed kind deserialises with its defaults and builds: the inventory list and
-    // the typetag registry cannot drift apart.
+    // the typetag registry cannot drift apart. FastSAM needs a model file: the fixture,
+    // which builds only where the ort runtime is linked.
+    let fixture = repo_file("backends/ort/tests/fixtures/fastsam_tiny.onnx");
+    let required = |kind: &str| match kind {
+        "fastsam" => format!("model = {:?}\nimage_size = 64\n", fixture.display().to_string()),
+        _ => String::new(),
+    };
     for extractor in kinds(Family::Extractor) {
         for annotator in kinds(Family::Annotator) {
             for memory in kinds(Family::Memory) {
                 for learner in kinds(Family::Learner) {
                     let text = format!(
-                        "[extractor]\nkind = \"{extractor}\"\n[annotator]\nkind = \"{annotator}\"\n\
-                         [memory]\nkind = \"{memory}\"\n[learner]\nkind = \"{learner}\"\n"
+                        "[extractor]\nkind = \"{extractor}\"\n[annotator]\nkind = \"{annotator}\"\n{}\
+                         [memory]\nkind = \"{memory}\"\n[learner]\nkind = \"{learner}\"\n",
+                        required(annotator)
                     );
                     let config = PipelineConfig::from_toml(&text, "generated").unwrap();
-                    config.build().unwrap();
+                    match config.build() {
+                        Err(e) if annotator == "fastsam" && !cfg!(feature = "ort") => {
+                            let message = e.to_string();
+                            assert!(
+                                message.contains("`annotator.runtime`") && message.contains("--features ort"),
+                                "{message}"
+                            );
+                        }
+                        built => {
+                            built.unwrap();
+                        }
+                    }
                 }
             }
         }

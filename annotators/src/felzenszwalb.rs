@@ -67,7 +67,8 @@ pub fn sorted_edges(features: &PixelFeatures<'_>) -> Vec<(f32, u32, u32)> {
             }
         }
     }
-    edges.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+    // A stable radix sort on the weight: ties keep their (deterministic) scan order.
+    radsort::sort_by_key(&mut edges, |e| e.0);
     edges
 }
 

@@ -25,7 +25,8 @@ pub struct KnnConfig {
     pub iterations: usize,
     /// Pixels the clusters are fitted on (all pixels are then assigned). Default 4096.
     pub sample_pixels: usize,
-    /// Extra positive prompts from the footprint swath. Default 0 (foot centres only).
+    /// Positive prompts taken evenly from the footprint swath beside the foot centres.
+    /// Default 32 (IoU 0.54 on the five-scene walk at 224×224; foot centres alone, 0.12).
     pub swath_prompts: usize,
     /// Clusters no footprint falls in: `unknown` (default) or `not_traversable`.
     pub outside: Outside,
@@ -33,7 +34,7 @@ pub struct KnnConfig {
 
 impl Default for KnnConfig {
     fn default() -> Self {
-        Self { clusters: 20, iterations: 10, sample_pixels: 4096, swath_prompts: 0, outside: Outside::Unknown }
+        Self { clusters: 20, iterations: 10, sample_pixels: 4096, swath_prompts: 32, outside: Outside::Unknown }
     }
 }
 

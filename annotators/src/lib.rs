@@ -8,6 +8,7 @@ pub mod felzenszwalb_prompt;
 pub mod footprint;
 pub mod knn;
 pub mod prompt;
+pub mod segmentation_metrics;
 pub mod slic;
 
 pub use fastsam::{FastSam, FastSamConfig};

@@ -81,7 +81,7 @@ impl AnnotatorConfig for SlicConfig {
                 return Err(ConfigError::invalid(key, format!("must be in [0, {max}), found {value}")));
             }
         }
-        Ok(Box::new(Slic { config: self.clone(), previous: Mutex::new(None) }))
+        Ok(Box::new(Slic::new(self.clone())))
     }
 }
 
@@ -125,6 +125,11 @@ fn grid(width: usize, height: usize, segments: usize) -> (usize, usize) {
 }
 
 impl Slic {
+    /// SLIC with `config` (unchecked; [`SlicConfig::build`] validates).
+    pub fn new(config: SlicConfig) -> Self {
+        Self { config, previous: Mutex::new(None) }
+    }
+
     /// The superpixels of `image` (no footprint involved).
     pub fn superpixels(&self, image: &RgbImage) -> Result<Superpixels> {
         let (w, h) = (image.width() as usize, image.height() as usize);
@@ -139,14 +144,14 @@ impl Slic {
             }
         }
         let (start, step) = grid(w, h, c.segments);
-        let colour = |i: usize| [lab[0][i], lab[1][i], lab[2][i]];
+        let [lp, ap, bp] = &lab;
         let warm = c.warm_start.then(|| self.previous.lock().ok().and_then(|p| p.clone())).flatten();
         let mut centres: Vec<Centre> = match warm {
             Some((pw, ph, centres)) if (pw, ph) == (w, h) => centres,
             _ => (start..h)
                 .step_by(step)
                 .flat_map(|y| (start..w).step_by(step).map(move |x| (y, x)))
-                .map(|(y, x)| Centre { y: y as f32, x: x as f32, lab: colour(y * w + x) })
+                .map(|(y, x)| Centre { y: y as f32, x: x as f32, lab: [lp[y * w + x], ap[y * w + x], bp[y * w + x]] })
                 .collect(),
         };
         let inverse_m2 = 1.0 / (c.compactness * c.compactness);
@@ -155,37 +160,44 @@ impl Slic {
         let mut nearest = vec![0u32; w * h];
         let mut distance = vec![f32::INFINITY; w * h];
         for _ in 0..c.iterations {
-            distance.iter_mut().for_each(|d| *d = f32::INFINITY);
+            distance.fill(f32::INFINITY);
             for (k, centre) in centres.iter().enumerate() {
                 let (cy, cx) = (centre.y.round() as isize, centre.x.round() as isize);
-                let y_range = (cy - radius).max(0) as usize..((cy + radius + 1).max(0) as usize).min(h);
-                let x_range = (cx - radius).max(0) as usize..((cx + radius + 1).max(0) as usize).min(w);
-                for y in y_range {
+                let (y0, y1) = ((cy - radius).max(0) as usize, ((cy + radius + 1).max(0) as usize).min(h));
+                let (x0, x1) = ((cx - radius).max(0) as usize, ((cx + radius + 1).max(0) as usize).min(w));
+                if x0 >= x1 {
+                    continue;
+                }
+                let [cl, ca, cb] = centre.lab;
+                for y in y0..y1 {
                     let dy = centre.y - y as f32;
-                    let row = y * w;
-                    for x in x_range.clone() {
-                        let i = row + x;
+                    let dy2 = dy * dy * inverse_s2;
+                    // Planar slices, so the row loop vectorises.
+                    let span = y * w + x0..y * w + x1;
+                    let colours = lp[span.clone()].iter().zip(&ap[span.clone()]).zip(&bp[span.clone()]);
+                    let pixels = colours.zip(&mut distance[span.clone()]).zip(&mut nearest[span]);
+                    for (x, ((((&l, &a), &b), best), label)) in (x0..).zip(pixels) {
                         let dx = centre.x - x as f32;
-                        let (dl, da, db) =
-                            (lab[0][i] - centre.lab[0], lab[1][i] - centre.lab[1], lab[2][i] - centre.lab[2]);
-                        let d = (dy * dy + dx * dx) * inverse_s2 + (dl * dl + da * da + db * db) * inverse_m2;
-                        if d < distance[i] {
-                            distance[i] = d;
-                            nearest[i] = k as u32;
-                        }
+                        let (dl, da, db) = (l - cl, a - ca, b - cb);
+                        let d = dy2 + dx * dx * inverse_s2 + (dl * dl + da * da + db * db) * inverse_m2;
+                        let closer = d < *best;
+                        *best = if closer { d } else { *best };
+                        *label = if closer { k as u32 } else { *label };
                     }
                 }
             }
             // Pixels outside every window (only with a small radius) keep their last label.
             let mut sums = vec![[0.0f64; 6]; centres.len()];
-            for (i, &k) in nearest.iter().enumerate() {
-                let s = &mut sums[k as usize];
-                let (y, x) = ((i / w) as f64, (i % w) as f64);
-                s[0] += 1.0;
-                s[1] += y;
-                s[2] += x;
-                for (channel, plane) in lab.iter().enumerate() {
-                    s[3 + channel] += f64::from(plane[i]);
+            for y in 0..h {
+                let row = y * w;
+                for (x, &k) in nearest[row..row + w].iter().enumerate() {
+                    let s = &mut sums[k as usize];
+                    s[0] += 1.0;
+                    s[1] += y as f64;
+                    s[2] += x as f64;
+                    s[3] += f64::from(lp[row + x]);
+                    s[4] += f64::from(ap[row + x]);
+                    s[5] += f64::from(bp[row + x]);
                 }
             }
             for (centre, s) in centres.iter_mut().zip(&sums) {
@@ -299,7 +311,7 @@ mod tests {
     use imost_core::image::Rgb;
 
     fn slic(config: SlicConfig) -> Slic {
-        Slic { config, previous: Mutex::new(None) }
+        Slic::new(config)
     }
 
     /// 60×40: a red left third, the rest grey, with a little texture.

@@ -40,12 +40,19 @@ fn convolve_rows(src: &[f32], dst: &mut [f32], width: usize, height: usize, kern
         let row = &src[y * width..(y + 1) * width];
         let out = &mut dst[y * width..(y + 1) * width];
         for (x, o) in out.iter_mut().enumerate() {
-            let mut acc = 0.0;
-            for (k, &w) in kernel.iter().enumerate() {
-                let xi = (x as isize + k as isize - radius).clamp(0, last) as usize;
-                acc += w * row[xi];
-            }
-            *o = acc;
+            let (start, end) = (x as isize - radius, x as isize + radius);
+            *o = if start >= 0 && end <= last {
+                // Interior: no clamping, so the taps vectorise.
+                let taps = &row[start as usize..=end as usize];
+                taps.iter().zip(kernel).map(|(v, w)| v * w).sum()
+            } else {
+                let mut acc = 0.0;
+                for (k, &w) in kernel.iter().enumerate() {
+                    let xi = (x as isize + k as isize - radius).clamp(0, last) as usize;
+                    acc += w * row[xi];
+                }
+                acc
+            };
         }
     }
 }

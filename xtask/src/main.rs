@@ -6,6 +6,7 @@
 //! - `fetch-textures`: the richer ground textures (Debian's extremetuxracer-data).
 //! - `setup-libtorch`: libtorch for the `tch` backend, from PyPI, cached outside the clone.
 //! - `setup-onnxruntime`: onnxruntime for the `ort` backend, from PyPI, cached likewise.
+//! - `slic-reference`: SLIC against scikit-image's (python3 + scikit-image, not in CI).
 //! - `bench memories|sim|learners`: IDM insert and sample cost; simulator render speed;
 //!   learner step and inference time per backend.
 
@@ -48,6 +49,13 @@ enum Command {
         #[arg(long)]
         cache: Option<std::path::PathBuf>,
     },
+    /// Compare SLIC with scikit-image's at the same settings on the five-scene walk
+    /// (boundary recall, under-segmentation error, speed); needs python3 + scikit-image.
+    SlicReference {
+        /// A walk with masks to measure on instead.
+        #[arg(long)]
+        walk: Option<std::path::PathBuf>,
+    },
     /// Fetch onnxruntime (CPU) for the `ort` backend from PyPI with pip, into the cache;
     /// prints the `export ORT_DYLIB_PATH=...` line to eval.
     SetupOnnxruntime {
@@ -68,6 +76,17 @@ fn main() -> anyhow::Result<()> {
         Command::FetchTextures { out } => textures::fetch(&out),
         Command::SetupLibtorch { cache } => libtorch::setup(cache),
         Command::SetupOnnxruntime { cache } => onnxruntime::setup(cache),
+        Command::SlicReference { walk } => {
+            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
+            let mut command = std::process::Command::new(cargo);
+            command.current_dir(tidy::workspace_root()).args(["bench", "-p", "imost", "--bench", "slic_reference"]);
+            if let Some(walk) = walk {
+                command.env("IMOST_BENCH_WALK", std::path::absolute(walk)?);
+            }
+            let status = command.status()?;
+            anyhow::ensure!(status.success(), "the SLIC reference comparison failed ({status})");
+            Ok(())
+        }
         Command::Bench { which, walk, backends } => {
             let (package, bench) = match which.as_str() {
                 "sim" => ("imost-sim", "render"),

@@ -58,7 +58,8 @@ fn walk_dir() -> (PathBuf, Option<tempfile::TempDir>) {
     (dir.path().to_owned(), Some(dir))
 }
 
-fn skimage_labels(folder: &Path) -> f64 {
+/// Runs the reference on every PNG in `folder`: (scikit-image's version, median ms).
+fn skimage_labels(folder: &Path) -> (String, f64) {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("xtask/python/slic_reference.py");
     let (n, m, iterations, min_size) = SETTINGS;
     let output = Command::new("python3")
@@ -72,7 +73,9 @@ fn skimage_labels(folder: &Path) -> f64 {
         "the scikit-image reference failed (pip install scikit-image): {}",
         String::from_utf8_lossy(&output.stderr)
     );
-    String::from_utf8_lossy(&output.stdout).trim().parse().expect("the script prints its median ms")
+    let printed = String::from_utf8_lossy(&output.stdout);
+    let (version, ms) = printed.trim().split_once(' ').expect("the script prints its version and median ms");
+    (version.to_owned(), ms.parse().expect("a median in ms"))
 }
 
 fn main() {
@@ -92,7 +95,7 @@ fn main() {
         frames.push((name, image, truth));
     }
     assert!(!frames.is_empty(), "{} has no train frames with masks", path.display());
-    let reference_ms = skimage_labels(scratch.path());
+    let (version, reference_ms) = skimage_labels(scratch.path());
     let mut reference = Scores::default();
     for (name, image, truth) in &frames {
         let bytes = std::fs::read(scratch.path().join(format!("{name}.skimage.u32"))).expect("the reference labels");
@@ -102,8 +105,7 @@ fn main() {
     let (n, m, iterations, min_size) = SETTINGS;
     let (w, h) = (frames[0].1.width(), frames[0].1.height());
     println!(
-        "SLIC vs scikit-image {} ({} frames of {w}×{h}; n = {n}, m = {m}, {iterations} iterations, min size {min_size}·N/n)",
-        "0.26",
+        "SLIC vs scikit-image {version} ({} frames of {w}×{h}; n = {n}, m = {m}, {iterations} iterations, min size {min_size}·N/n)",
         frames.len()
     );
     println!(

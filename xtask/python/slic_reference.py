@@ -2,7 +2,7 @@
 
 Usage: python3 slic_reference.py <folder> <segments> <compactness> <iterations> <min_size_factor>
 Writes <name>.skimage.u32 (one little-endian uint32 label per pixel, row-major) beside
-each <name>.png and prints the median milliseconds per image. Needs scikit-image.
+each <name>.png and prints scikit-image's version and the median milliseconds per image. Needs scikit-image.
 """
 
 import pathlib
@@ -10,6 +10,7 @@ import sys
 import time
 
 import numpy as np
+import skimage
 from skimage.io import imread
 from skimage.segmentation import slic
 
@@ -35,7 +36,7 @@ def main():
         times.append(time.perf_counter() - start)
         labels.astype("<u4").tofile(path.with_suffix(".skimage.u32"))
     times.sort()
-    print(f"{1e3 * times[len(times) // 2]:.2f}")
+    print(skimage.__version__, f"{1e3 * times[len(times) // 2]:.2f}")
 
 
 if __name__ == "__main__":

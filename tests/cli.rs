@@ -53,6 +53,7 @@ fn list_shows_every_plugin_sorted_per_trait() {
         [
             "FeatureExtractor",
             "  lab_texture",
+            "  onnx",
             "Annotator",
             "  fastsam",
             "  felzenszwalb_prompt",

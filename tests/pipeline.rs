@@ -71,6 +71,7 @@ fn registry_lists_every_plugin_and_agrees_with_typetag() {
         listed,
         vec![
             (Family::Extractor, "lab_texture"),
+            (Family::Extractor, "onnx"),
             (Family::Annotator, "fastsam"),
             (Family::Annotator, "felzenszwalb_prompt"),
             (Family::Annotator, "footprint"),
@@ -85,11 +86,14 @@ fn registry_lists_every_plugin_and_agrees_with_typetag() {
         ]
     );
     // Every listed kind deserialises with its defaults and builds: the inventory list and
-    // the typetag registry cannot drift apart. FastSAM needs a model file: the fixture,
-    // which builds only where the ort runtime is linked.
-    let fixture = repo_file("backends/ort/tests/fixtures/fastsam_tiny.onnx");
+    // the typetag registry cannot drift apart. Kinds that run a model file get a test
+    // fixture, and build only where the ort runtime is linked.
+    let fixture = |name: &str| repo_file(&format!("backends/ort/tests/fixtures/{name}")).display().to_string();
     let required = |kind: &str| match kind {
-        "fastsam" => format!("model = {:?}\nimage_size = 64\n", fixture.display().to_string()),
+        "fastsam" => format!("model = {:?}\nimage_size = 64\n", fixture("fastsam_tiny.onnx")),
+        "onnx" => {
+            format!("model = {:?}\ninput_size = [32, 32]\nstride = 8\nchannels = 4\n", fixture("backbone_tiny.onnx"))
+        }
         _ => String::new(),
     };
     for extractor in kinds(Family::Extractor) {
@@ -97,18 +101,16 @@ fn registry_lists_every_plugin_and_agrees_with_typetag() {
             for memory in kinds(Family::Memory) {
                 for learner in kinds(Family::Learner) {
                     let text = format!(
-                        "[extractor]\nkind = \"{extractor}\"\n[annotator]\nkind = \"{annotator}\"\n{}\
+                        "[extractor]\nkind = \"{extractor}\"\n{}[annotator]\nkind = \"{annotator}\"\n{}\
                          [memory]\nkind = \"{memory}\"\n[learner]\nkind = \"{learner}\"\n",
+                        required(extractor),
                         required(annotator)
                     );
                     let config = PipelineConfig::from_toml(&text, "generated").unwrap();
                     match config.build() {
-                        Err(e) if annotator == "fastsam" && !cfg!(feature = "ort") => {
+                        Err(e) if (annotator == "fastsam" || extractor == "onnx") && !cfg!(feature = "ort") => {
                             let message = e.to_string();
-                            assert!(
-                                message.contains("`annotator.runtime`") && message.contains("--features ort"),
-                                "{message}"
-                            );
+                            assert!(message.contains(".runtime`") && message.contains("--features ort"), "{message}");
                         }
                         built => {
                             built.unwrap();

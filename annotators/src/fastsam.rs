@@ -18,6 +18,8 @@ use imost_core::config::{AnnotatorConfig, BuildContext};
 use imost_core::model::{ModelRunner, Runtime, Tensor, TensorSpec, open_model};
 use imost_core::{Annotator, ConfigError, Error, FeatureMap, FootprintPrompts, Label, Mask, Result, RgbImage};
 
+use imost_extractors::resize::axis;
+
 use crate::prompt::{Candidates, Outside, has_positive, prompt_points, select};
 
 /// Mask coefficients per detection (YOLOv8-seg's prototype count).
@@ -169,16 +171,6 @@ pub fn letterbox(image: &RgbImage, size: usize) -> (Tensor, Letterbox) {
     let mut data = vec![PAD_VALUE; 3 * size * size];
     let raw = image.as_raw();
     // Bilinear with half-pixel centres (OpenCV's INTER_LINEAR).
-    let axis = |out: usize, input: usize| -> Vec<(usize, usize, f32)> {
-        let scale = input as f32 / out as f32;
-        (0..out)
-            .map(|o| {
-                let source = ((o as f32 + 0.5) * scale - 0.5).max(0.0);
-                let low = (source.floor() as usize).min(input - 1);
-                (low, (low + 1).min(input - 1), source - low as f32)
-            })
-            .collect()
-    };
     let (xs, ys) = (axis(rw, w), axis(rh, h));
     for (oy, &(y0, y1, fy)) in ys.iter().enumerate() {
         for (ox, &(x0, x1, fx)) in xs.iter().enumerate() {
@@ -291,17 +283,10 @@ pub fn masks(
     let bottom = mh.saturating_sub((pad.1 + 0.1).round().max(0.0) as usize).max(top + 1);
     let right = mw.saturating_sub((pad.0 + 0.1).round().max(0.0) as usize).max(left + 1);
     let (ch, cw) = (bottom - top, right - left);
-    let axis = |out: usize, input: usize, offset: usize| -> Vec<(usize, usize, f32)> {
-        let scale = input as f32 / out as f32;
-        (0..out)
-            .map(|o| {
-                let source = ((o as f32 + 0.5) * scale - 0.5).max(0.0);
-                let low = (source.floor() as usize).min(input - 1);
-                (offset + low, offset + (low + 1).min(input - 1), source - low as f32)
-            })
-            .collect()
+    let offset = |samples: Vec<(usize, usize, f32)>, by: usize| -> Vec<(usize, usize, f32)> {
+        samples.into_iter().map(|(low, high, f)| (low + by, high + by, f)).collect()
     };
-    let (xs, ys) = (axis(width, cw, left), axis(height, ch, top));
+    let (xs, ys) = (offset(axis(width, cw), left), offset(axis(height, ch), top));
     let mut candidates = Candidates::new(width, height);
     let mut logits = vec![0.0f32; plane];
     for detection in detections {

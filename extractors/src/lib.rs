@@ -1,9 +1,13 @@
-//! Backend-free dense feature extractors. Each is a
+//! Dense feature extractors, backend-free (user models run through
+//! [`imost_core::model`]). Each is a
 //! [`FeatureExtractor`](imost_core::FeatureExtractor) built from a typetag config and
 //! registered for `imost list`.
 
 pub mod blur;
 pub mod lab;
 pub mod lab_texture;
+pub mod onnx_backbone;
+pub mod resize;
 
 pub use lab_texture::{LabTexture, LabTextureConfig};
+pub use onnx_backbone::{OnnxBackbone, OnnxBackboneConfig};

@@ -52,6 +52,7 @@ fn list_shows_every_plugin_sorted_per_trait() {
         kinds,
         [
             "FeatureExtractor",
+            "  hed",
             "  lab_texture",
             "  onnx",
             "Annotator",

@@ -70,6 +70,7 @@ fn registry_lists_every_plugin_and_agrees_with_typetag() {
     assert_eq!(
         listed,
         vec![
+            (Family::Extractor, "hed"),
             (Family::Extractor, "lab_texture"),
             (Family::Extractor, "onnx"),
             (Family::Annotator, "fastsam"),
@@ -94,6 +95,9 @@ fn registry_lists_every_plugin_and_agrees_with_typetag() {
         "onnx" => {
             format!("model = {:?}\ninput_size = [32, 32]\nstride = 8\nchannels = 4\n", fixture("backbone_tiny.onnx"))
         }
+        // HED's weights are fetched, not shipped: here its error path (tests in
+        // backends/candle/tests/hed.rs load real and synthetic weights).
+        "hed" => "weights = \"absent/hed.safetensors\"\n".to_owned(),
         _ => String::new(),
     };
     for extractor in kinds(Family::Extractor) {
@@ -108,6 +112,13 @@ fn registry_lists_every_plugin_and_agrees_with_typetag() {
                     );
                     let config = PipelineConfig::from_toml(&text, "generated").unwrap();
                     match config.build() {
+                        Err(e) if extractor == "hed" => {
+                            let message = e.to_string();
+                            assert!(
+                                message.contains("absent/hed.safetensors") && message.contains("fetch-weights hed"),
+                                "{message}"
+                            );
+                        }
                         Err(e) if (annotator == "fastsam" || extractor == "onnx") && !cfg!(feature = "ort") => {
                             let message = e.to_string();
                             assert!(message.contains(".runtime`") && message.contains("--features ort"), "{message}");

@@ -139,10 +139,9 @@ fn config_errors_name_the_key() {
     let error = |edit: &dyn Fn(&str) -> String| {
         PipelineConfig::from_toml(&edit(&base), "x.toml").and_then(|c| c.build().map(|_| ())).unwrap_err().to_string()
     };
-    assert!(
-        error(&|t| t.replace("lab_texture", "lab_textur"))
-            .contains("x.toml: `extractor.kind`: unknown extractor kind `lab_textur`; registered kinds: lab_texture")
-    );
+    assert!(error(&|t| t.replace("lab_texture", "lab_textur")).contains(
+        "x.toml: `extractor.kind`: unknown extractor kind `lab_textur`; registered kinds: hed, lab_texture, onnx"
+    ));
     assert!(
         error(&|t| t.replace("[annotator]\nkind = \"footprint\"", "[annotator]"))
             .contains("`annotator`: missing `kind`")

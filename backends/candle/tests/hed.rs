@@ -153,13 +153,22 @@ fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
+/// The read-only sample data: `$IMOST_SHARED`, else `shared/` beside the repository.
+fn shared() -> PathBuf {
+    std::env::var_os("IMOST_SHARED").map_or_else(|| repo().join("../shared"), PathBuf::from)
+}
+
 #[test]
 #[ignore = "needs `cargo xtask fetch-weights hed` and ../shared/data (CI runs it)"]
 fn real_weights_on_a_real_frame_match_the_direct_convolution_and_find_edges() {
     let weights = repo().join("weights/hed-bsds500.safetensors");
     assert!(weights.is_file(), "{} is missing: run `cargo xtask fetch-weights hed`", weights.display());
-    let frame = repo().join("../shared/data/wvn_frames/mpi_outdoor_raw.png");
-    assert!(frame.is_file(), "{} is missing: this test needs the shared sample data", frame.display());
+    let frame = shared().join("data/wvn_frames/mpi_outdoor_raw.png");
+    assert!(
+        frame.is_file(),
+        "{} is missing: this test needs the shared sample data (set IMOST_SHARED to its folder)",
+        frame.display()
+    );
     let image = image::open(&frame).unwrap().to_rgb8();
     // A 40×32 crop keeps the f64 reference fast.
     let crop = imost_core::image::imageops::crop_imm(&image, 120, 100, 40, 32).to_image();

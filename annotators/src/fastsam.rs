@@ -15,7 +15,7 @@
 use std::path::PathBuf;
 
 use imost_core::config::{AnnotatorConfig, BuildContext};
-use imost_core::model::{ModelRunner, Runtime, Tensor, TensorSpec, open_model};
+use imost_core::model::{ModelRunner, Runtime, Tensor, describe, open_model_for_config};
 use imost_core::{Annotator, ConfigError, Error, FeatureMap, FootprintPrompts, Label, Mask, Result, RgbImage};
 
 use imost_extractors::resize::axis;
@@ -128,10 +128,7 @@ impl FastSamConfig {
 impl AnnotatorConfig for FastSamConfig {
     fn build(&self, _: &BuildContext) -> std::result::Result<Box<dyn Annotator>, ConfigError> {
         self.validate()?;
-        let runner = open_model(self.runtime, &self.model, "runtime").map_err(|e| match e {
-            Error::Config(config) => config,
-            other => ConfigError::invalid("model", other.to_string()),
-        })?;
+        let runner = open_model_for_config(self.runtime, &self.model)?;
         Ok(Box::new(FastSam::new(self.clone(), runner).map_err(|e| ConfigError::invalid("model", e.to_string()))?))
     }
 }
@@ -336,15 +333,6 @@ pub struct FastSam {
     prototypes: usize,
 }
 
-/// A readable list of a model's tensors for error messages.
-fn list(specs: &[TensorSpec]) -> String {
-    if specs.is_empty() {
-        "none".to_owned()
-    } else {
-        specs.iter().map(ToString::to_string).collect::<Vec<_>>().join(", ")
-    }
-}
-
 impl FastSam {
     /// Wraps `runner`, checking it has FastSAM's layout at `config.image_size`: one input
     /// `[1, 3, S, S]`; a detection head `[1, 4 + classes + 32, anchors]` and prototypes
@@ -357,7 +345,7 @@ impl FastSam {
             return Err(Error::shape(
                 format!("{model} inputs"),
                 format!("one input [1, 3, {s}, {s}]"),
-                list(runner.inputs()),
+                describe(runner.inputs()),
             ));
         };
         if !input.accepts(&input_shape) {
@@ -369,7 +357,7 @@ impl FastSam {
         let head = outputs.iter().position(|o| o.shape.len() == 3);
         let prototypes = outputs.iter().position(|o| o.shape.len() == 4);
         let (Some(head), Some(prototypes), 2) = (head, prototypes, outputs.len()) else {
-            return Err(Error::shape(format!("{model} outputs"), expected_outputs, list(outputs)));
+            return Err(Error::shape(format!("{model} outputs"), expected_outputs, describe(outputs)));
         };
         let proto_shape = [1, MASK_COEFFICIENTS, s / PROTOTYPE_STRIDE, s / PROTOTYPE_STRIDE];
         let head_rows = outputs[head].shape[1];
@@ -377,7 +365,7 @@ impl FastSam {
             || outputs[head].shape[0].is_some_and(|b| b != 1)
             || head_rows.is_some_and(|r| r < 4 + 1 + MASK_COEFFICIENTS)
         {
-            return Err(Error::shape(format!("{model} outputs"), expected_outputs, list(outputs)));
+            return Err(Error::shape(format!("{model} outputs"), expected_outputs, describe(outputs)));
         }
         let input = input.name.clone();
         Ok(Self { config, runner, input, head, prototypes })
@@ -430,6 +418,7 @@ impl Annotator for FastSam {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use imost_core::model::TensorSpec;
 
     /// A runner with fixed outputs, for layout checks without a runtime.
     #[derive(Debug)]

@@ -13,7 +13,7 @@ use imost_core::config::{AnnotatorConfig, BuildContext};
 use imost_core::init::rng_for;
 use imost_core::{Annotator, ConfigError, Error, FeatureMap, FootprintPrompts, Label, Mask, Result, RgbImage};
 
-use crate::prompt::{Outside, has_positive, prompt_points};
+use crate::prompt::{Outside, has_positive, pixel_of, prompt_points};
 
 /// `kind = "knn"`.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -161,11 +161,9 @@ impl Annotator for Knn {
         }
         let clusters = self.clusters(features)?;
         let mut traversable = vec![false; self.config.clusters];
-        for point in prompt_points(prompts, w, h, 0.0, self.config.swath_prompts).iter().filter(|p| p.positive) {
-            let (x, y) = (point.x.floor(), point.y.floor());
-            if x >= 0.0 && y >= 0.0 && (x as usize) < w && (y as usize) < h {
-                traversable[clusters[y as usize * w + x as usize] as usize] = true;
-            }
+        let points = prompt_points(prompts, w, h, 0.0, self.config.swath_prompts);
+        for pixel in points.iter().filter(|p| p.positive).filter_map(|p| pixel_of(p, w, h)) {
+            traversable[clusters[pixel] as usize] = true;
         }
         let selected: Vec<bool> = clusters.iter().map(|&j| traversable[j as usize]).collect();
         self.config.outside.mask(w, h, &selected)

@@ -98,7 +98,7 @@ pub fn has_positive(prompts: &FootprintPrompts) -> bool {
 }
 
 /// The pixel index of a prompt point, if it lies on the image.
-fn pixel_of(point: &PromptPoint, width: usize, height: usize) -> Option<usize> {
+pub fn pixel_of(point: &PromptPoint, width: usize, height: usize) -> Option<usize> {
     let (x, y) = (point.x.floor(), point.y.floor());
     (x >= 0.0 && y >= 0.0 && (x as usize) < width && (y as usize) < height).then(|| y as usize * width + x as usize)
 }

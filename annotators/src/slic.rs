@@ -16,7 +16,7 @@ use std::sync::Mutex;
 use imost_core::config::{AnnotatorConfig, BuildContext};
 use imost_core::{Annotator, ConfigError, Error, FeatureMap, FootprintPrompts, Label, Mask, Result, RgbImage};
 
-use crate::prompt::{Outside, has_positive};
+use crate::prompt::{Outside, has_positive, pixel_of};
 
 /// `kind = "slic"`.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -291,11 +291,8 @@ impl Annotator for Slic {
                 covered[label as usize] += 1;
             }
         }
-        for point in prompts.points.iter().filter(|p| p.positive) {
-            let (x, y) = (point.x.floor(), point.y.floor());
-            if x >= 0.0 && y >= 0.0 && (x as usize) < w && (y as usize) < h {
-                hit[superpixels.labels[y as usize * w + x as usize] as usize] = true;
-            }
+        for pixel in prompts.points.iter().filter(|p| p.positive).filter_map(|p| pixel_of(p, w, h)) {
+            hit[superpixels.labels[pixel] as usize] = true;
         }
         let traversable: Vec<bool> = (0..superpixels.count)
             .map(|s| hit[s] || (covered[s] > 0 && covered[s] as f64 > self.config.min_coverage * size[s] as f64))

@@ -8,7 +8,7 @@
 use std::path::PathBuf;
 
 use imost_core::config::{BuildContext, ExtractorConfig};
-use imost_core::model::{ModelRunner, Runtime, Tensor, TensorSpec, open_model};
+use imost_core::model::{ModelRunner, Runtime, Tensor, describe, open_model_for_config};
 use imost_core::{ConfigError, Error, FeatureExtractor, FeatureMap, Result, RgbImage};
 
 use crate::resize::resize_plane;
@@ -96,10 +96,7 @@ impl OnnxBackboneConfig {
 impl ExtractorConfig for OnnxBackboneConfig {
     fn build(&self, _: &BuildContext) -> std::result::Result<Box<dyn FeatureExtractor>, ConfigError> {
         self.validate()?;
-        let runner = open_model(self.runtime, &self.model, "runtime").map_err(|e| match e {
-            Error::Config(config) => config,
-            other => ConfigError::invalid("model", other.to_string()),
-        })?;
+        let runner = open_model_for_config(self.runtime, &self.model)?;
         let backbone =
             OnnxBackbone::new(self.clone(), runner).map_err(|e| ConfigError::invalid("model", e.to_string()))?;
         Ok(Box::new(backbone))
@@ -121,10 +118,6 @@ pub struct OnnxBackbone {
     output: usize,
 }
 
-fn list(specs: &[TensorSpec]) -> String {
-    specs.iter().map(ToString::to_string).collect::<Vec<_>>().join(", ")
-}
-
 impl OnnxBackbone {
     /// Wraps `runner`, checking that its input takes `[1, 3, H, W]` and the chosen
     /// output is `[1, channels, H/stride, W/stride]`.
@@ -138,7 +131,7 @@ impl OnnxBackbone {
         };
         let Some(input) = input else {
             let wanted = config.input.as_deref().map_or("one input".to_owned(), |n| format!("an input `{n}`"));
-            return Err(Error::shape(format!("{model} inputs"), wanted, list(runner.inputs())));
+            return Err(Error::shape(format!("{model} inputs"), wanted, describe(runner.inputs())));
         };
         if !input.accepts(&[1, 3, h, w]) {
             return Err(Error::shape(format!("{model} input"), format!("[1, 3, {h}, {w}]"), input));
@@ -154,7 +147,11 @@ impl OnnxBackbone {
         };
         let Some(output) = output.filter(|&i| runner.outputs()[i].accepts(&expected)) else {
             let name = config.output.as_deref().map_or(String::new(), |n| format!("`{n}` "));
-            return Err(Error::shape(format!("{model} output"), format!("{name}{expected:?}"), list(runner.outputs())));
+            return Err(Error::shape(
+                format!("{model} output"),
+                format!("{name}{expected:?}"),
+                describe(runner.outputs()),
+            ));
         };
         let input = input.name.clone();
         Ok(Self { config, runner, input, output })
@@ -198,6 +195,7 @@ impl FeatureExtractor for OnnxBackbone {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use imost_core::model::TensorSpec;
 
     #[derive(Debug)]
     struct Declared {

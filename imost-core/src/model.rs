@@ -46,6 +46,15 @@ impl fmt::Display for TensorSpec {
     }
 }
 
+/// A readable list of a model's tensors, for error messages.
+pub fn describe(specs: &[TensorSpec]) -> String {
+    if specs.is_empty() {
+        "none".to_owned()
+    } else {
+        specs.iter().map(ToString::to_string).collect::<Vec<_>>().join(", ")
+    }
+}
+
 /// A loaded network: named f32 tensors in, named f32 tensors out.
 ///
 /// ## Design
@@ -131,6 +140,15 @@ pub fn open_model(runtime: Runtime, path: &Path, key: &str) -> Result<Box<dyn Mo
         return Err(Error::io(path, std::io::Error::new(std::io::ErrorKind::NotFound, "model file not found")));
     }
     (entry.open)(path)
+}
+
+/// [`open_model`] for a component's `build`: every failure is a config error, at
+/// `runtime` when the runtime is missing and at `model` otherwise.
+pub fn open_model_for_config(runtime: Runtime, path: &Path) -> Result<Box<dyn ModelRunner>, ConfigError> {
+    open_model(runtime, path, "runtime").map_err(|e| match e {
+        Error::Config(config) => config,
+        other => ConfigError::invalid("model", other.to_string()),
+    })
 }
 
 #[cfg(test)]

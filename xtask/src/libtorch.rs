@@ -52,9 +52,7 @@ const LIBRARIES: [(usize, &str, &str); 5] = [
 
 /// Fetches (or reuses) libtorch and prints the environment to export on stdout.
 pub fn setup(cache: Option<PathBuf>) -> anyhow::Result<()> {
-    for (key, value) in environment(cache)? {
-        println!("export {key}={value}");
-    }
+    wheels::print_exports(&environment(cache)?);
     Ok(())
 }
 

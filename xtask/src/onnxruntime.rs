@@ -22,9 +22,7 @@ const LIBRARY: &str = "libonnxruntime.so.1.32.0";
 
 /// Fetches (or reuses) onnxruntime and prints the `export` line on stdout.
 pub fn setup(cache: Option<PathBuf>) -> anyhow::Result<()> {
-    for (key, value) in environment(cache)? {
-        println!("export {key}={value}");
-    }
+    wheels::print_exports(&environment(cache)?);
     Ok(())
 }
 

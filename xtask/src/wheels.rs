@@ -20,6 +20,13 @@ pub fn cache_dir() -> anyhow::Result<PathBuf> {
     Ok(PathBuf::from(home).join(".cache/imost"))
 }
 
+/// Prints `export KEY=value` lines for `eval "$(cargo xtask setup-...)"`.
+pub fn print_exports(variables: &[(&str, String)]) {
+    for (key, value) in variables {
+        println!("export {key}={value}");
+    }
+}
+
 /// A wheel pinned by file name and digest.
 #[derive(Debug, Clone, Copy)]
 pub struct Wheel {

@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, OnceLock};
 
-use imost_core::model::{ModelRunner, Runtime, Tensor, TensorSpec};
+use imost_core::model::{ModelRunner, Runtime, Tensor, TensorSpec, describe};
 use imost_core::{Error, Result};
 use ort::environment::Environment;
 use ort::session::Session;
@@ -82,7 +82,7 @@ impl ModelRunner for OrtRunner {
             let Some(spec) = self.inputs.iter().find(|s| s.name == *name) else {
                 return Err(Error::shape(
                     format!("{} inputs", self.path.display()),
-                    self.inputs.iter().map(ToString::to_string).collect::<Vec<_>>().join(", "),
+                    describe(&self.inputs),
                     format!("an input named `{name}`"),
                 ));
             };

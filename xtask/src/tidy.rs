@@ -33,6 +33,12 @@ fn file_rules(root: &Path) -> anyhow::Result<Vec<String>> {
         if !text.trim_start().starts_with("//!") {
             problems.push(format!("{}: must start with a `//!` line saying what it is for", relative(root, file)));
         }
+        if file.starts_with(root.join("src")) && (text.contains("#[test]") || text.contains("#[cfg(test)]")) {
+            problems.push(format!(
+                "{}: the facade builds no unit-test binary (`test = false` in Cargo.toml), so this test would never run; move it to tests/",
+                relative(root, file)
+            ));
+        }
     }
     for manifest in &manifests {
         let text = std::fs::read_to_string(manifest).with_context(|| format!("cannot read {}", manifest.display()))?;
@@ -101,11 +107,13 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("imost-tidy-{}", std::process::id()));
         std::fs::create_dir_all(dir.join("src")).expect("temp dir");
         std::fs::write(dir.join("src/lib.rs"), "fn main() {}\n").expect("write");
+        std::fs::write(dir.join("src/main.rs"), "//! A binary.\n#[test]\nfn t() {}\n").expect("write");
         std::fs::write(dir.join("Cargo.toml"), "[package]\nname = \"x\"\n").expect("write");
         let problems = file_rules(&dir).expect("rules run");
         let _ = std::fs::remove_dir_all(&dir);
-        assert_eq!(problems.len(), 2, "{problems:?}");
+        assert_eq!(problems.len(), 3, "{problems:?}");
         assert!(problems[0].contains("src/lib.rs: must start with a `//!` line"));
-        assert!(problems[1].contains("Cargo.toml: must set `[lints] workspace = true`"));
+        assert!(problems[1].contains("src/main.rs: the facade builds no unit-test binary"));
+        assert!(problems[2].contains("Cargo.toml: must set `[lints] workspace = true`"));
     }
 }

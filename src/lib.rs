@@ -26,5 +26,5 @@ pub use imost_sim as sim;
 #[cfg(feature = "tch")]
 pub use imost_tch as tch;
 
-/// The configuration `imost demo` runs when none is given: `configs/wvn.toml`.
-pub const DEFAULT_CONFIG: &str = include_str!("../configs/wvn.toml");
+/// The configuration `imost demo` runs when none is given: `configs/imost-embedded.toml`.
+pub const DEFAULT_CONFIG: &str = include_str!("../configs/imost-embedded.toml");

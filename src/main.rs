@@ -62,7 +62,7 @@ enum Command {
         /// Output folder: the walk goes to <out>/walk, the results to <out>/run.
         #[arg(long, default_value = "demo-out")]
         out: PathBuf,
-        /// A variant to run instead of the embedded default (configs/wvn.toml).
+        /// A variant to run instead of the embedded default (configs/imost-embedded.toml).
         #[arg(long)]
         config: Option<PathBuf>,
         /// Multiplies the number of frames per scene of the five-scene walk.
@@ -137,7 +137,7 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
                     std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?,
                     path.display().to_string(),
                 ),
-                None => (imost::DEFAULT_CONFIG.to_owned(), "embedded default (configs/wvn.toml)".to_owned()),
+                None => (imost::DEFAULT_CONFIG.to_owned(), "embedded default (configs/imost-embedded.toml)".to_owned()),
             };
             let parsed = PipelineConfig::from_toml(&text, &origin)?;
             let walk_dir = out.join("walk");

@@ -3,7 +3,9 @@
 //! For each train frame in stream order: features → footprint prompts (eq. 1) →
 //! annotation → image node N(F, M, V) → memory insert → K learner steps on batches the
 //! memory samples, with per-node losses fed back. Then every test frame is predicted
-//! and scored against its ground truth, overall and per scene.
+//! and scored against its ground truth, overall and per scene. With `eval.continual`
+//! the test frames of every scene are also scored after the last train frame of each
+//! scene (the paper's scene-by-scene protocol), which gives the accuracy matrix.
 
 use std::fs;
 use std::io::Write;
@@ -13,10 +15,10 @@ use std::time::Instant;
 use imost_core::config::{Components, PipelineConfig};
 use imost_core::footprint::{FootprintParams, project_footprints};
 use imost_core::init::rng_for;
-use imost_core::metrics::MetricsAccumulator;
+use imost_core::metrics::{BinaryMetrics, ContinualMetrics, MetricsAccumulator};
 use imost_core::node::{NodeStats, PixelSamples};
-use imost_core::walk::Walk;
-use imost_core::{Error, ImageNode, Label, Pose, Result};
+use imost_core::walk::{Frame, Walk};
+use imost_core::{Error, FeatureMap, ImageNode, Label, Mask, Pose, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::overlay::write_overlay;
@@ -36,8 +38,21 @@ pub struct RunOptions {
 pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result<RunReport> {
     let mut components = config.build()?;
     fs::create_dir_all(&options.out).map_err(|e| Error::io(&options.out, e))?;
-    let stream = stream(config, walk, &mut components, options)?;
-    let (overall, per_scene) = evaluate(config, walk, &components, options)?;
+    let test_set = TestSet::load(walk, &components, options.quiet)?;
+    let stream = stream(config, walk, &mut components, &test_set, options)?;
+    let (overall, per_scene) = evaluate(config, walk, &components, &test_set, options)?;
+    let continual = (config.eval.continual && !test_set.frames.is_empty()).then(|| {
+        let mut rows = stream.stage_rows;
+        rows.push(per_scene.iter().map(|s| s.metrics.clone()).collect());
+        let mut stages = stream.stages;
+        let mut ends = stream.stage_ends;
+        // The last stage ends with the stream: its row is the final evaluation.
+        if let Some(last) = stream.last_stage {
+            stages.push(last);
+            ends.push(stream.report.train_frames);
+        }
+        ContinualMetrics::new(stages, ends, test_set.scenes.clone(), &rows)
+    });
     let weights = options.out.join("learner.safetensors");
     components.learner.save(&weights)?;
     let report = RunReport {
@@ -53,14 +68,107 @@ pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result
             clusters: components.memory.clusters(),
         },
         stream: stream.report,
+        continual,
     };
     report.write_json(&options.out.join("metrics.json"))?;
     Ok(report)
 }
 
+/// Test frames' features are kept in memory up to this many bytes (the continual
+/// protocol scores them once per scene); beyond it they are extracted again each time.
+const FEATURE_CACHE_BYTES: usize = 1 << 30;
+
+/// The labelled test frames, loaded once.
+struct TestSet<'w> {
+    /// The scenes that have labelled test frames, in the walk's order.
+    scenes: Vec<String>,
+    frames: Vec<TestFrame<'w>>,
+}
+
+struct TestFrame<'w> {
+    frame: &'w Frame,
+    /// Index into `TestSet::scenes`.
+    column: usize,
+    truth: Mask,
+    features: Option<FeatureMap>,
+}
+
+impl<'w> TestSet<'w> {
+    fn load(walk: &'w Walk, components: &Components, quiet: bool) -> Result<Self> {
+        let test: Vec<&Frame> = walk.test_frames().collect();
+        let bar = progress_bar(test.len(), "test set", quiet);
+        let mut scenes: Vec<String> = Vec::new();
+        let mut frames = Vec::new();
+        let mut cached_bytes = 0usize;
+        for frame in test {
+            bar.inc(1);
+            let Some(truth) = walk.load_mask(frame)? else {
+                continue;
+            };
+            let column = match scenes.iter().position(|s| *s == frame.scene) {
+                Some(column) => column,
+                None => {
+                    scenes.push(frame.scene.clone());
+                    scenes.len() - 1
+                }
+            };
+            let features = components.extractor.extract(&walk.load_image(frame)?)?;
+            cached_bytes += features.data().len() * std::mem::size_of::<f32>();
+            let features = (cached_bytes <= FEATURE_CACHE_BYTES).then_some(features);
+            frames.push(TestFrame { frame, column, truth, features });
+        }
+        bar.finish_and_clear();
+        // Columns in the walk's scene order, whatever order the test frames come in.
+        let order: Vec<String> = walk.scenes().into_iter().filter(|s| scenes.contains(s)).collect();
+        for test in &mut frames {
+            test.column = order.iter().position(|s| *s == scenes[test.column]).unwrap_or(test.column);
+        }
+        Ok(Self { scenes: order, frames })
+    }
+
+    /// The features of `test`, from the cache or extracted again.
+    fn features<'a>(&'a self, walk: &Walk, components: &Components, test: &'a TestFrame) -> Result<FeatureCow<'a>> {
+        match &test.features {
+            Some(features) => Ok(FeatureCow::Cached(features)),
+            None => Ok(FeatureCow::Fresh(components.extractor.extract(&walk.load_image(test.frame)?)?)),
+        }
+    }
+
+    /// One accumulator per scene (column) of the current learner's predictions.
+    fn score(&self, walk: &Walk, components: &Components) -> Result<Vec<MetricsAccumulator>> {
+        let mut columns = vec![MetricsAccumulator::new(); self.scenes.len()];
+        for test in &self.frames {
+            let features = self.features(walk, components, test)?;
+            let prediction = components.learner.predict(features.get())?;
+            columns[test.column].push(prediction.values(), test.truth.labels())?;
+        }
+        Ok(columns)
+    }
+}
+
+enum FeatureCow<'a> {
+    Cached(&'a FeatureMap),
+    Fresh(FeatureMap),
+}
+
+impl FeatureCow<'_> {
+    fn get(&self) -> &FeatureMap {
+        match self {
+            FeatureCow::Cached(features) => features,
+            FeatureCow::Fresh(features) => features,
+        }
+    }
+}
+
 struct StreamOutcome {
     report: StreamReport,
-    annotation: Option<imost_core::metrics::BinaryMetrics>,
+    annotation: Option<BinaryMetrics>,
+    /// Stages scored during the stream (all but the last), their ends and their rows.
+    stages: Vec<String>,
+    stage_ends: Vec<usize>,
+    stage_rows: Vec<Vec<BinaryMetrics>>,
+    /// The scene of the stage that ends with the stream.
+    last_stage: Option<String>,
 }
 
 fn progress_bar(len: usize, message: &'static str, quiet: bool) -> ProgressBar {
@@ -79,6 +187,7 @@ fn stream(
     config: &PipelineConfig,
     walk: &Walk,
     components: &mut Components,
+    test_set: &TestSet,
     options: &RunOptions,
 ) -> Result<StreamOutcome> {
     let meta = &walk.meta;
@@ -95,57 +204,76 @@ fn stream(
     let (mut without_supervision, mut offered, mut steps) = (0, 0, 0);
     let mut final_loss = None;
     let mut travel_m = 0.0;
+    // A stage ends at the last train frame of each scene.
+    let stage_end: Vec<bool> =
+        (0..train.len()).map(|i| train[i + 1..].iter().all(|later| later.scene != train[i].scene)).collect();
+    let continual = config.eval.continual && !test_set.frames.is_empty();
+    let (mut stages, mut stage_ends, mut stage_rows) = (Vec::new(), Vec::new(), Vec::new());
+    let mut evaluation_seconds = 0.0;
     let bar = progress_bar(train.len(), "stream", options.quiet);
     let started = Instant::now();
     for (i, frame) in train.iter().enumerate() {
         if i > 0 {
             travel_m += (poses[i].translation.vector - poses[i - 1].translation.vector).norm();
         }
-        let image = walk.load_image(frame)?;
-        let features = components.extractor.extract(&image)?;
-        let prompts =
-            project_footprints(&meta.camera, &meta.base_from_camera, &meta.base_from_footprint, &poses, i, &params);
-        let mask = components.annotator.annotate(&image, &features, &prompts)?;
-        if let Some(truth) = walk.load_mask(frame)? {
-            let scores: Vec<f32> =
-                mask.labels().iter().map(|l| f32::from(u8::from(*l == Label::Traversable))).collect();
-            annotation.push(&scores, truth.labels())?;
-            has_annotation_truth = true;
+        'learn: {
+            let image = walk.load_image(frame)?;
+            let features = components.extractor.extract(&image)?;
+            let prompts =
+                project_footprints(&meta.camera, &meta.base_from_camera, &meta.base_from_footprint, &poses, i, &params);
+            let mask = components.annotator.annotate(&image, &features, &prompts)?;
+            if let Some(truth) = walk.load_mask(frame)? {
+                let scores: Vec<f32> =
+                    mask.labels().iter().map(|l| f32::from(u8::from(*l == Label::Traversable))).collect();
+                annotation.push(&scores, truth.labels())?;
+                has_annotation_truth = true;
+            }
+            if mask.count(Label::Traversable) < config.online.min_traversable_pixels {
+                without_supervision += 1;
+                break 'learn;
+            }
+            let node = ImageNode {
+                id: frame.index,
+                scene: frame.scene.clone(),
+                world_from_base: frame.world_from_base,
+                travel_m,
+                stats: NodeStats::of_traversable(&features, &mask)?,
+                samples: PixelSamples::draw(&features, &mask, config.online.pixels_per_node, &mut node_rng)?,
+            };
+            offered += 1;
+            for event in components.memory.insert(node) {
+                let line = serde_json::json!({ "frame": frame.index, "event": event });
+                writeln!(events, "{line}").map_err(|e| Error::io(&events_path, e))?;
+            }
+            for _ in 0..config.online.steps_per_frame {
+                let report = {
+                    let batch = components.memory.sample(config.online.batch_nodes, &mut sample_rng);
+                    if batch.is_empty() {
+                        break;
+                    }
+                    components.learner.train_step(&batch, &mut step_rng)?
+                };
+                components.memory.report_losses(&report.node_losses);
+                final_loss = Some(report.loss);
+                steps += 1;
+            }
         }
         bar.inc(1);
-        if mask.count(Label::Traversable) < config.online.min_traversable_pixels {
-            without_supervision += 1;
-            continue;
-        }
-        let node = ImageNode {
-            id: frame.index,
-            scene: frame.scene.clone(),
-            world_from_base: frame.world_from_base,
-            travel_m,
-            stats: NodeStats::of_traversable(&features, &mask)?,
-            samples: PixelSamples::draw(&features, &mask, config.online.pixels_per_node, &mut node_rng)?,
-        };
-        offered += 1;
-        for event in components.memory.insert(node) {
-            let line = serde_json::json!({ "frame": frame.index, "event": event });
-            writeln!(events, "{line}").map_err(|e| Error::io(&events_path, e))?;
-        }
-        for _ in 0..config.online.steps_per_frame {
-            let report = {
-                let batch = components.memory.sample(config.online.batch_nodes, &mut sample_rng);
-                if batch.is_empty() {
-                    break;
-                }
-                components.learner.train_step(&batch, &mut step_rng)?
-            };
-            components.memory.report_losses(&report.node_losses);
-            final_loss = Some(report.loss);
-            steps += 1;
+        // The last stage's row is the final evaluation, scored after the stream.
+        if continual && stage_end[i] && i + 1 < train.len() {
+            let scoring = Instant::now();
+            let row: Vec<BinaryMetrics> =
+                test_set.score(walk, components)?.iter().map(MetricsAccumulator::finish).collect();
+            evaluation_seconds += scoring.elapsed().as_secs_f64();
+            stages.push(frame.scene.clone());
+            stage_ends.push(i + 1);
+            stage_rows.push(row);
         }
     }
     bar.finish_and_clear();
     events.flush().map_err(|e| Error::io(&events_path, e))?;
-    let seconds = started.elapsed().as_secs_f64();
+    // The online loop's own time: the stage evaluations are not part of it.
+    let seconds = (started.elapsed().as_secs_f64() - evaluation_seconds).max(0.0);
     Ok(StreamOutcome {
         report: StreamReport {
             train_frames: train.len(),
@@ -157,44 +285,51 @@ fn stream(
             frames_per_second: if seconds > 0.0 { train.len() as f64 / seconds } else { 0.0 },
         },
         annotation: has_annotation_truth.then(|| annotation.finish()),
+        stages,
+        stage_ends,
+        stage_rows,
+        last_stage: train.last().map(|f| f.scene.clone()),
     })
 }
 
-type Evaluation = (imost_core::metrics::BinaryMetrics, Vec<SceneMetrics>);
+type Evaluation = (BinaryMetrics, Vec<SceneMetrics>);
 
-fn evaluate(config: &PipelineConfig, walk: &Walk, components: &Components, options: &RunOptions) -> Result<Evaluation> {
-    let test: Vec<_> = walk.test_frames().collect();
+/// The final evaluation: overall, per scene, and the overlays.
+fn evaluate(
+    config: &PipelineConfig,
+    walk: &Walk,
+    components: &Components,
+    test_set: &TestSet,
+    options: &RunOptions,
+) -> Result<Evaluation> {
     let overlays = options.out.join("overlays");
-    if config.eval.overlays_per_scene > 0 && !test.is_empty() {
+    if config.eval.overlays_per_scene > 0 && !test_set.frames.is_empty() {
         fs::create_dir_all(&overlays).map_err(|e| Error::io(&overlays, e))?;
     }
-    let mut overall = MetricsAccumulator::new();
-    let mut per_scene: Vec<(String, usize, MetricsAccumulator)> =
-        walk.scenes().into_iter().map(|s| (s, 0, MetricsAccumulator::new())).collect();
-    let bar = progress_bar(test.len(), "evaluate", options.quiet);
-    for frame in test {
+    let mut columns = vec![(0usize, MetricsAccumulator::new()); test_set.scenes.len()];
+    let bar = progress_bar(test_set.frames.len(), "evaluate", options.quiet);
+    for test in &test_set.frames {
         bar.inc(1);
-        let Some(truth) = walk.load_mask(frame)? else {
-            continue;
-        };
-        let image = walk.load_image(frame)?;
-        let features = components.extractor.extract(&image)?;
-        let prediction = components.learner.predict(&features)?;
-        overall.push(prediction.values(), truth.labels())?;
-        if let Some((_, count, acc)) = per_scene.iter_mut().find(|(s, _, _)| *s == frame.scene) {
-            acc.push(prediction.values(), truth.labels())?;
-            if *count < config.eval.overlays_per_scene {
-                let name = format!("{}_{:06}.png", sanitise(&frame.scene), frame.index);
-                write_overlay(&overlays.join(name), &image, &truth, &prediction)?;
-            }
-            *count += 1;
+        let features = test_set.features(walk, components, test)?;
+        let prediction = components.learner.predict(features.get())?;
+        let (count, acc) = &mut columns[test.column];
+        acc.push(prediction.values(), test.truth.labels())?;
+        if *count < config.eval.overlays_per_scene {
+            let name = format!("{}_{:06}.png", sanitise(&test.frame.scene), test.frame.index);
+            write_overlay(&overlays.join(name), &walk.load_image(test.frame)?, &test.truth, &prediction)?;
         }
+        *count += 1;
     }
     bar.finish_and_clear();
-    let per_scene = per_scene
-        .into_iter()
-        .filter(|(_, count, _)| *count > 0)
-        .map(|(scene, test_frames, acc)| SceneMetrics { scene, test_frames, metrics: acc.finish() })
+    let mut overall = MetricsAccumulator::new();
+    let per_scene = test_set
+        .scenes
+        .iter()
+        .zip(&columns)
+        .map(|(scene, (test_frames, acc))| {
+            overall.extend(acc);
+            SceneMetrics { scene: scene.clone(), test_frames: *test_frames, metrics: acc.finish() }
+        })
         .collect();
     Ok((overall.finish(), per_scene))
 }

@@ -3,7 +3,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use imost_core::metrics::BinaryMetrics;
+use imost_core::metrics::{BinaryMetrics, ContinualMetrics};
 use imost_core::{ClusterSummary, Error, Result};
 
 /// Metrics on the test frames of one scene.
@@ -52,6 +52,9 @@ pub struct RunReport {
     pub annotation: Option<BinaryMetrics>,
     pub memory: MemoryReport,
     pub stream: StreamReport,
+    /// The accuracy matrix and its summaries, when `eval.continual` is on and the walk
+    /// has test frames.
+    pub continual: Option<ContinualMetrics>,
 }
 
 impl RunReport {
@@ -92,6 +95,27 @@ impl RunReport {
         }
         if let Some(annotation) = &self.annotation {
             row("annotation", annotation);
+        }
+        if let Some(continual) = &self.continual {
+            let f = |v: Option<f64>| v.map_or_else(|| "-".to_owned(), |v| format!("{v:.4}"));
+            let _ = writeln!(out, "IoU after each stage (rows) on each scene (columns):");
+            let _ = writeln!(
+                out,
+                "{:<16} {}",
+                "after",
+                continual.scenes.iter().map(|s| format!("{:>10.10}", s)).collect::<Vec<_>>().join(" ")
+            );
+            for (stage, row) in continual.stages.iter().zip(&continual.iou) {
+                let cells: Vec<String> = row.iter().map(|v| format!("{:>10}", f(*v))).collect();
+                let _ = writeln!(out, "{:<16} {}", stage, cells.join(" "));
+            }
+            let _ = writeln!(
+                out,
+                "average final IoU {}, forgetting {}, backward transfer {}",
+                f(continual.average_final_iou),
+                f(continual.forgetting_iou),
+                f(continual.backward_transfer_iou)
+            );
         }
         let _ = writeln!(
             out,

@@ -110,7 +110,7 @@ fn demo_renders_its_walk_and_runs_the_embedded_default() {
     let out = dir.path().join("demo");
     let output = imost(&["demo", "--out", out.to_str().unwrap(), "--frames-scale", "0.03", "--quiet"]);
     assert!(output.status.success(), "{}", stderr(&output));
-    assert!(String::from_utf8_lossy(&output.stdout).contains("wvn on five-scenes"));
+    assert!(String::from_utf8_lossy(&output.stdout).contains("imost-embedded on five-scenes"));
     assert!(out.join("walk/walk.toml").is_file());
     assert!(out.join("run/metrics.json").is_file());
 }

@@ -18,7 +18,7 @@ fn load(relative: &str) -> PipelineConfig {
 fn same_config_and_walk_give_identical_numbers() {
     let dir = tempfile::tempdir().unwrap();
     let walk = Walk::open(&tiny_walk(dir.path())).unwrap();
-    let config = load("configs/wvn.toml");
+    let config = load("configs/wvn-fifo.toml");
     let report = |name: &str| {
         let options = RunOptions { out: dir.path().join(name), quiet: true };
         let mut report = run(&config, &walk, &options).unwrap();
@@ -39,6 +39,28 @@ fn same_config_and_walk_give_identical_numbers() {
     // Footprint labels are sparse but exact: precision 1 against ground truth.
     let annotation = a.annotation.expect("the tiny walk has ground truth on train frames");
     assert!(annotation.precision.is_some_and(|p| p > 0.99), "{annotation:?}");
+    // The continual protocol: one row per scene, in stream order, the last row being the
+    // final per-scene evaluation.
+    let continual = a.continual.expect("continual evaluation is on by default");
+    let scenes = walk.scenes();
+    assert_eq!(continual.stages, scenes);
+    assert_eq!(continual.scenes, scenes);
+    assert_eq!(continual.iou.len(), scenes.len());
+    assert_eq!(continual.after_train_frames.last(), Some(&a.stream.train_frames));
+    let final_iou: Vec<Option<f64>> = a.per_scene.iter().map(|s| s.metrics.iou).collect();
+    assert_eq!(continual.iou.last(), Some(&final_iou));
+    assert!(continual.forgetting_iou.is_some_and(|f| f >= 0.0), "{:?}", continual.forgetting_iou);
+}
+
+#[test]
+fn the_accuracy_matrix_can_be_turned_off() {
+    let dir = tempfile::tempdir().unwrap();
+    let walk = Walk::open(&tiny_walk(dir.path())).unwrap();
+    let text = std::fs::read_to_string(repo_file("configs/wvn-fifo.toml")).unwrap() + "\n[eval]\ncontinual = false\n";
+    let config = PipelineConfig::from_toml(&text, "no-continual").unwrap();
+    let report = run(&config, &walk, &RunOptions { out: dir.path().join("run"), quiet: true }).unwrap();
+    assert!(report.continual.is_none());
+    assert!(report.overall.iou.is_some());
 }
 
 #[test]
@@ -61,7 +83,7 @@ fn every_shipped_config_parses_and_builds() {
         }
     }
     let embedded = PipelineConfig::from_toml(imost::DEFAULT_CONFIG, "embedded").unwrap();
-    assert_eq!(embedded.name, "wvn");
+    assert_eq!(embedded.name, "imost-embedded");
 }
 
 #[test]
@@ -143,8 +165,7 @@ fn config_errors_name_the_key() {
         "x.toml: `extractor.kind`: unknown extractor kind `lab_textur`; registered kinds: hed, lab_texture, onnx"
     ));
     assert!(
-        error(&|t| t.replace("[annotator]\nkind = \"footprint\"", "[annotator]"))
-            .contains("`annotator`: missing `kind`")
+        error(&|t| t.replace("[annotator]\nkind = \"slic\"", "[annotator]")).contains("`annotator`: missing `kind`")
     );
     assert!(
         error(&|t| t.replace("learning_rate = 1e-3", "learning_rate = -0.1"))

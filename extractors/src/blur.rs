@@ -34,25 +34,21 @@ fn kernel(sigma: f32) -> Vec<f32> {
 }
 
 fn convolve_rows(src: &[f32], dst: &mut [f32], width: usize, height: usize, kernel: &[f32]) {
-    let radius = (kernel.len() / 2) as isize;
-    let last = width as isize - 1;
+    let radius = kernel.len() / 2;
+    // Each row is copied once into a clamp-padded buffer, then the taps accumulate
+    // whole rows at a time (as in `convolve_cols`), which vectorises.
+    let mut padded = vec![0.0f32; width + 2 * radius];
     for y in 0..height {
         let row = &src[y * width..(y + 1) * width];
+        padded[..radius].fill(row[0]);
+        padded[radius..radius + width].copy_from_slice(row);
+        padded[radius + width..].fill(row[width - 1]);
         let out = &mut dst[y * width..(y + 1) * width];
-        for (x, o) in out.iter_mut().enumerate() {
-            let (start, end) = (x as isize - radius, x as isize + radius);
-            *o = if start >= 0 && end <= last {
-                // Interior: no clamping, so the taps vectorise.
-                let taps = &row[start as usize..=end as usize];
-                taps.iter().zip(kernel).map(|(v, w)| v * w).sum()
-            } else {
-                let mut acc = 0.0;
-                for (k, &w) in kernel.iter().enumerate() {
-                    let xi = (x as isize + k as isize - radius).clamp(0, last) as usize;
-                    acc += w * row[xi];
-                }
-                acc
-            };
+        out.fill(0.0);
+        for (k, &w) in kernel.iter().enumerate() {
+            for (o, &v) in out.iter_mut().zip(&padded[k..k + width]) {
+                *o += w * v;
+            }
         }
     }
 }
@@ -75,16 +71,18 @@ fn convolve_cols(src: &[f32], dst: &mut [f32], width: usize, height: usize, kern
 
 fn box_rows(src: &[f32], dst: &mut [f32], width: usize, height: usize, radius: usize) {
     let norm = 1.0 / (2 * radius + 1) as f32;
-    let last = width - 1;
+    let mut padded = vec![0.0f32; width + 2 * radius + 1];
     for y in 0..height {
         let row = &src[y * width..(y + 1) * width];
+        // Clamp-padded once, so the running sum needs no bounds logic per pixel.
+        padded[..radius].fill(row[0]);
+        padded[radius..radius + width].copy_from_slice(row);
+        padded[radius + width..].fill(row[width - 1]);
         let out = &mut dst[y * width..(y + 1) * width];
-        let at = |i: isize| row[i.clamp(0, last as isize) as usize];
-        let mut acc: f32 = (-(radius as isize)..=radius as isize).map(at).sum();
+        let mut acc: f32 = padded[..=2 * radius].iter().sum();
         for (x, o) in out.iter_mut().enumerate() {
             *o = acc * norm;
-            let x = x as isize;
-            acc += at(x + radius as isize + 1) - at(x - radius as isize);
+            acc += padded[x + 2 * radius + 1] - padded[x];
         }
     }
 }
@@ -117,6 +115,56 @@ fn box_cols(src: &[f32], dst: &mut [f32], width: usize, height: usize, radius: u
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A deterministic non-trivial plane.
+    fn plane(width: usize, height: usize) -> Vec<f32> {
+        (0..width * height).map(|i| ((i * 7919) % 101) as f32 / 10.0).collect()
+    }
+
+    #[test]
+    fn the_sampled_kernel_matches_a_direct_clamped_convolution() {
+        let (w, h, sigma) = (23, 17, 1.5);
+        let src = plane(w, h);
+        let k = kernel(sigma);
+        let r = (k.len() / 2) as isize;
+        let at =
+            |x: isize, y: isize| src[(y.clamp(0, h as isize - 1) as usize) * w + x.clamp(0, w as isize - 1) as usize];
+        let fast = gaussian(&src, w, h, sigma);
+        for y in 0..h as isize {
+            for x in 0..w as isize {
+                let mut direct = 0.0;
+                for (j, wy) in k.iter().enumerate() {
+                    for (i, wx) in k.iter().enumerate() {
+                        direct += wy * wx * at(x + i as isize - r, y + j as isize - r);
+                    }
+                }
+                let got = fast[y as usize * w + x as usize];
+                assert!((got - direct).abs() < 1e-4, "({x}, {y}): {got} vs {direct}");
+            }
+        }
+    }
+
+    #[test]
+    fn box_passes_match_a_direct_clamped_box() {
+        let (w, h, radius) = (19, 13, 3);
+        let src = plane(w, h);
+        let mut rows = vec![0.0; w * h];
+        box_rows(&src, &mut rows, w, h, radius);
+        let mut both = vec![0.0; w * h];
+        box_cols(&rows, &mut both, w, h, radius);
+        let r = radius as isize;
+        let at =
+            |x: isize, y: isize| src[(y.clamp(0, h as isize - 1) as usize) * w + x.clamp(0, w as isize - 1) as usize];
+        for y in 0..h as isize {
+            for x in 0..w as isize {
+                let direct: f32 =
+                    (-r..=r).flat_map(|j| (-r..=r).map(move |i| (i, j))).map(|(i, j)| at(x + i, y + j)).sum::<f32>()
+                        / ((2 * r + 1) * (2 * r + 1)) as f32;
+                let got = both[y as usize * w + x as usize];
+                assert!((got - direct).abs() < 1e-3, "({x}, {y}): {got} vs {direct}");
+            }
+        }
+    }
 
     #[test]
     fn preserves_constants_and_mass() {

@@ -5,6 +5,8 @@
 use imost_core::config::{BuildContext, ExtractorConfig};
 use imost_core::{ConfigError, FeatureExtractor, FeatureMap, Result, RgbImage};
 
+use rayon::prelude::*;
+
 use crate::blur::gaussian;
 use crate::lab::rgb_to_lab;
 
@@ -97,55 +99,105 @@ impl FeatureExtractor for LabTexture {
     fn extract(&self, image: &RgbImage) -> Result<FeatureMap> {
         let (width, height) = (image.width() as usize, image.height() as usize);
         let lab = rgb_to_lab(image);
-        let mut channels: Vec<Vec<f32>> = Vec::with_capacity(self.channels());
-        for &sigma in &self.config.colour_scales {
-            for (c, plane) in lab.iter().enumerate() {
-                let offset = if c == 0 { LAB_UNIT } else { 0.0 };
-                let mut smooth = gaussian(plane, width, height, sigma);
-                smooth.iter_mut().for_each(|v| *v = (*v - offset) / LAB_UNIT);
-                channels.push(smooth);
-            }
+        let config = &self.config;
+        let mut groups: Vec<Group> = config.colour_scales.iter().map(|&s| Group::Colour(s)).collect();
+        groups.extend(config.texture_scales.iter().map(|&s| Group::Texture(s)));
+        if config.contrast_scale > 0.0 {
+            groups.push(Group::Contrast(config.contrast_scale));
         }
-        let lightness = &lab[0];
-        for &sigma in &self.config.texture_scales {
-            let smooth = gaussian(lightness, width, height, sigma);
-            let (gx, gy) = gradients(&smooth, width, height);
-            // Scale-normalised (σ·∇) so a pattern gives similar energy at its own scale.
-            let energies: [Vec<f32>; 4] = [
-                gx.iter().map(|g| (g * sigma).abs()).collect(),
-                gy.iter().map(|g| (g * sigma).abs()).collect(),
-                gx.iter().zip(&gy).map(|(x, y)| ((x + y) * sigma).abs() * std::f32::consts::FRAC_1_SQRT_2).collect(),
-                gx.iter().zip(&gy).map(|(x, y)| ((x - y) * sigma).abs() * std::f32::consts::FRAC_1_SQRT_2).collect(),
-            ];
-            for energy in energies {
-                let mut pooled = gaussian(&energy, width, height, sigma * self.config.energy_window);
-                pooled.iter_mut().for_each(|v| *v = (*v / ENERGY_UNIT).ln_1p());
-                channels.push(pooled);
-            }
-        }
-        if self.config.contrast_scale > 0.0 {
-            let sigma = self.config.contrast_scale;
-            let mean = gaussian(lightness, width, height, sigma);
-            let squares: Vec<f32> = lightness.iter().map(|v| v * v).collect();
-            let mean_sq = gaussian(&squares, width, height, sigma);
-            channels
-                .push(mean.iter().zip(&mean_sq).map(|(m, s)| (s - m * m).max(0.0).sqrt() / CONTRAST_UNIT).collect());
-        }
+        // The groups are independent, so they run in parallel; the output order is
+        // the groups' order whatever the scheduling.
+        let planes: Vec<Vec<Vec<f32>>> =
+            groups.par_iter().map(|group| group.planes(&lab, width, height, config.energy_window)).collect();
+        let channels: Vec<Vec<f32>> = planes.into_iter().flatten().collect();
         FeatureMap::new(channels.len(), height, width, channels.concat())
     }
 }
 
-/// Central differences, one-sided at the border.
+/// One scale's channels of the descriptor.
+#[derive(Debug, Clone, Copy)]
+enum Group {
+    /// L*, a*, b* smoothed at σ.
+    Colour(f32),
+    /// Four oriented gradient energies of L* at σ.
+    Texture(f32),
+    /// The local standard deviation of L* over a window of σ.
+    Contrast(f32),
+}
+
+impl Group {
+    fn planes(self, lab: &[Vec<f32>; 3], width: usize, height: usize, energy_window: f32) -> Vec<Vec<f32>> {
+        match self {
+            Group::Colour(sigma) => lab
+                .iter()
+                .enumerate()
+                .map(|(c, plane)| {
+                    let offset = if c == 0 { LAB_UNIT } else { 0.0 };
+                    let mut smooth = gaussian(plane, width, height, sigma);
+                    smooth.iter_mut().for_each(|v| *v = (*v - offset) / LAB_UNIT);
+                    smooth
+                })
+                .collect(),
+            Group::Texture(sigma) => {
+                let smooth = gaussian(&lab[0], width, height, sigma);
+                let (gx, gy) = gradients(&smooth, width, height);
+                // Scale-normalised (σ·∇) so a pattern gives similar energy at its own scale.
+                let diagonal = sigma * std::f32::consts::FRAC_1_SQRT_2;
+                let energies: [Vec<f32>; 4] = [
+                    gx.iter().map(|g| (g * sigma).abs()).collect(),
+                    gy.iter().map(|g| (g * sigma).abs()).collect(),
+                    gx.iter().zip(&gy).map(|(x, y)| ((x + y) * diagonal).abs()).collect(),
+                    gx.iter().zip(&gy).map(|(x, y)| ((x - y) * diagonal).abs()).collect(),
+                ];
+                energies
+                    .into_iter()
+                    .map(|energy| {
+                        let mut pooled = gaussian(&energy, width, height, sigma * energy_window);
+                        pooled.iter_mut().for_each(|v| *v = compress(*v / ENERGY_UNIT));
+                        pooled
+                    })
+                    .collect()
+            }
+            Group::Contrast(sigma) => {
+                let lightness = &lab[0];
+                let mean = gaussian(lightness, width, height, sigma);
+                let squares: Vec<f32> = lightness.iter().map(|v| v * v).collect();
+                let mean_sq = gaussian(&squares, width, height, sigma);
+                vec![mean.iter().zip(&mean_sq).map(|(m, s)| (s - m * m).max(0.0).sqrt() / CONTRAST_UNIT).collect()]
+            }
+        }
+    }
+}
+
+/// Compresses an energy's dynamic range like ln(1 + x).
+fn compress(x: f32) -> f32 {
+    x.ln_1p()
+}
+
+/// Central differences, one-sided at the border; whole-row slices, so it vectorises.
 fn gradients(plane: &[f32], width: usize, height: usize) -> (Vec<f32>, Vec<f32>) {
     let mut gx = vec![0.0; plane.len()];
     let mut gy = vec![0.0; plane.len()];
-    for y in 0..height {
-        for x in 0..width {
-            let (xl, xr) = (x.saturating_sub(1), (x + 1).min(width - 1));
-            let (yu, yd) = (y.saturating_sub(1), (y + 1).min(height - 1));
-            let i = y * width + x;
-            gx[i] = (plane[y * width + xr] - plane[y * width + xl]) / (xr - xl).max(1) as f32;
-            gy[i] = (plane[yd * width + x] - plane[yu * width + x]) / (yd - yu).max(1) as f32;
+    if width >= 2 {
+        for (row, out) in plane.chunks_exact(width).zip(gx.chunks_exact_mut(width)) {
+            for ((o, &r), &l) in out[1..width - 1].iter_mut().zip(&row[2..]).zip(row) {
+                *o = 0.5 * (r - l);
+            }
+            out[0] = row[1] - row[0];
+            out[width - 1] = row[width - 1] - row[width - 2];
+        }
+    }
+    if height >= 2 {
+        let row = |y: usize| &plane[y * width..(y + 1) * width];
+        for y in 0..height {
+            let (up, down, scale) = match y {
+                0 => (0, 1, 1.0),
+                y if y == height - 1 => (y - 1, y, 1.0),
+                y => (y - 1, y + 1, 0.5),
+            };
+            for ((o, &d), &u) in gy[y * width..(y + 1) * width].iter_mut().zip(row(down)).zip(row(up)) {
+                *o = scale * (d - u);
+            }
         }
     }
     (gx, gy)
@@ -169,6 +221,15 @@ mod tests {
         for c in 6..19 {
             assert!(map.channel(c).iter().all(|v| v.abs() < 1e-4), "channel {c}");
         }
+    }
+
+    #[test]
+    fn gradients_of_a_ramp_are_its_slopes_everywhere() {
+        let (w, h) = (7, 5);
+        let ramp: Vec<f32> = (0..w * h).map(|i| 2.0 * (i % w) as f32 + 3.0 * (i / w) as f32).collect();
+        let (gx, gy) = gradients(&ramp, w, h);
+        assert!(gx.iter().all(|g| (g - 2.0).abs() < 1e-6), "{gx:?}");
+        assert!(gy.iter().all(|g| (g - 3.0).abs() < 1e-6), "{gy:?}");
     }
 
     #[test]

@@ -169,11 +169,15 @@ impl OnlineConfig {
 pub struct EvalConfig {
     /// Overlay images written per scene (0 for none). Default 2.
     pub overlays_per_scene: usize,
+    /// After the last train frame of each scene, also evaluate on the test frames of
+    /// every scene: the accuracy matrix R[after scene j][on scene i], forgetting and
+    /// backward transfer. Default true.
+    pub continual: bool,
 }
 
 impl Default for EvalConfig {
     fn default() -> Self {
-        Self { overlays_per_scene: 2 }
+        Self { overlays_per_scene: 2, continual: true }
     }
 }
 

@@ -1,6 +1,7 @@
 //! Binary traversability metrics (paper Sec. IV-C): AUROC, the optimal threshold α and
 //! its bias β = |0.5 − α|, and precision, recall, F1 and IoU at the 0.5 decision threshold.
-//! Pixels labelled [`Label::Unknown`] are ignored.
+//! Pixels labelled [`Label::Unknown`] are ignored. [`ContinualMetrics`] holds the
+//! continual protocol's accuracy matrix, forgetting and backward transfer.
 
 use crate::error::{Error, Result};
 use crate::mask::Label;
@@ -143,9 +144,119 @@ pub fn binary_metrics(scores: &[f32], labels: &[Label]) -> Result<BinaryMetrics>
     Ok(acc.finish())
 }
 
+/// The continual protocol (the paper's scene-by-scene evaluation): after the last train frame of each scene (a stage), every
+/// scene's test frames are scored. Row `j` of each matrix is measured after stage `j`,
+/// column `i` is scene `scenes[i]`; the last row is the final evaluation.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ContinualMetrics {
+    /// The scene whose last train frame ends each stage, in stream order.
+    pub stages: Vec<String>,
+    /// The stream position (train frames seen) at the end of each stage.
+    pub after_train_frames: Vec<usize>,
+    /// The scenes scored, in the walk's order.
+    pub scenes: Vec<String>,
+    pub auroc: Vec<Vec<Option<f64>>>,
+    pub f1: Vec<Vec<Option<f64>>>,
+    pub iou: Vec<Vec<Option<f64>>>,
+    /// Mean over scenes of the final IoU.
+    pub average_final_iou: Option<f64>,
+    /// Mean over every scene but the last stage's of the drop from its best IoU (from
+    /// its own stage on, before the last) to its final IoU (Chaudhry et al. 2018).
+    pub forgetting_iou: Option<f64>,
+    /// Mean over the same scenes of final IoU minus the IoU right after their own stage
+    /// (Lopez-Paz & Ranzato 2017); negative is forgetting.
+    pub backward_transfer_iou: Option<f64>,
+}
+
+impl ContinualMetrics {
+    /// Assembles the report from one row of per-scene metrics per stage.
+    pub fn new(
+        stages: Vec<String>,
+        after_train_frames: Vec<usize>,
+        scenes: Vec<String>,
+        rows: &[Vec<BinaryMetrics>],
+    ) -> Self {
+        let matrix = |f: fn(&BinaryMetrics) -> Option<f64>| -> Vec<Vec<Option<f64>>> {
+            rows.iter().map(|row| row.iter().map(f).collect()).collect()
+        };
+        let iou = matrix(|m| m.iou);
+        let mean = |values: Vec<f64>| (!values.is_empty()).then(|| values.iter().sum::<f64>() / values.len() as f64);
+        let last = iou.len().checked_sub(1);
+        let average_final_iou = last.and_then(|t| mean(iou[t].iter().flatten().copied().collect()));
+        let (mut drops, mut transfers) = (Vec::new(), Vec::new());
+        if let Some(t) = last {
+            for (i, scene) in scenes.iter().enumerate() {
+                let Some(own) = stages.iter().position(|s| s == scene).filter(|&own| own < t) else {
+                    continue;
+                };
+                let (Some(learned), Some(final_iou)) = (iou[own][i], iou[t][i]) else {
+                    continue;
+                };
+                let best = (own..t).filter_map(|j| iou[j][i]).fold(learned, f64::max);
+                drops.push(best - final_iou);
+                transfers.push(final_iou - learned);
+            }
+        }
+        Self {
+            auroc: matrix(|m| m.auroc),
+            f1: matrix(|m| m.f1),
+            iou,
+            stages,
+            after_train_frames,
+            scenes,
+            average_final_iou,
+            forgetting_iou: mean(drops),
+            backward_transfer_iou: mean(transfers),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn with_iou(iou: f64) -> BinaryMetrics {
+        BinaryMetrics {
+            auroc: Some(0.9),
+            alpha: None,
+            beta: None,
+            precision: None,
+            recall: None,
+            f1: None,
+            iou: Some(iou),
+            positives: 1,
+            negatives: 1,
+        }
+    }
+
+    #[test]
+    fn forgetting_and_backward_transfer_follow_their_definitions() {
+        // Three stages a, b, c; columns a, b, c.
+        let rows: Vec<Vec<BinaryMetrics>> = [[0.8, 0.1, 0.0], [0.6, 0.9, 0.2], [0.7, 0.5, 0.95]]
+            .iter()
+            .map(|row| row.iter().map(|&v| with_iou(v)).collect())
+            .collect();
+        let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let report = ContinualMetrics::new(names(&["a", "b", "c"]), vec![3, 6, 9], names(&["a", "b", "c"]), &rows);
+        // a: best 0.8 (stage a), final 0.7 → drop 0.1, transfer −0.1;
+        // b: best 0.9, final 0.5 → drop 0.4, transfer −0.4; c is the last stage.
+        let close = |got: Option<f64>, want: f64| got.is_some_and(|g| (g - want).abs() < 1e-12);
+        assert!(close(report.forgetting_iou, 0.25), "{:?}", report.forgetting_iou);
+        assert!(close(report.backward_transfer_iou, -0.25), "{:?}", report.backward_transfer_iou);
+        assert!(close(report.average_final_iou, (0.7 + 0.5 + 0.95) / 3.0));
+        assert_eq!(report.auroc[1][2], Some(0.9));
+    }
+
+    #[test]
+    fn a_scene_scored_before_its_stage_does_not_count_as_forgetting() {
+        // Column b was high before b was learned (stage 0); only from its own stage on counts.
+        let rows: Vec<Vec<BinaryMetrics>> =
+            [[0.9, 0.95], [0.9, 0.6], [0.9, 0.6]].iter().map(|r| r.iter().map(|&v| with_iou(v)).collect()).collect();
+        let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let report = ContinualMetrics::new(names(&["a", "b", "c"]), vec![1, 2, 3], names(&["a", "b"]), &rows);
+        assert_eq!(report.forgetting_iou, Some(0.0));
+    }
+
     use Label::{NotTraversable as N, Traversable as T, Unknown as U};
 
     fn close(a: Option<f64>, b: f64) -> bool {

@@ -4,6 +4,7 @@
 //! linker), runs the online loop of the paper on a walk ([`pipeline::run`]) and writes
 //! what it measured ([`report`], [`overlay`]). The `imost` binary is its command line.
 
+pub mod ablation;
 pub mod overlay;
 pub mod pipeline;
 pub mod report;

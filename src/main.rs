@@ -32,6 +32,24 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Run an ablation file (variants × sweeps × seeds on one walk) and write its report,
+    /// CSV, JSON, plots and overlays. Finished runs in the results folder are reused.
+    Ablate {
+        /// The ablation's TOML file (see ablations/).
+        ablation: PathBuf,
+        /// The results folder. Default: results/<name> (results/<name>-full with --full).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Runs at once. Default: the number of cores. The numbers do not depend on it.
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// The whole walk instead of the demo size (`walk.full_frames_scale`).
+        #[arg(long)]
+        full: bool,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Print every registered plugin, per trait, sorted.
     List,
     /// Render a simulated walk (a walk file, or a built-in walk by name: five-scenes).
@@ -90,6 +108,27 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
             let text = std::fs::read_to_string(&config).with_context(|| format!("cannot read {}", config.display()))?;
             let parsed = PipelineConfig::from_toml(&text, &config.display().to_string())?;
             run_and_print(&parsed, &text, &walk, &out, quiet)
+        }
+        Command::Ablate { ablation, out, jobs, full, quiet } => {
+            let config = imost::ablation::AblationConfig::from_file(&ablation)?;
+            let out = out.unwrap_or_else(|| {
+                PathBuf::from("results").join(if full { format!("{}-full", config.name) } else { config.name.clone() })
+            });
+            let jobs = match jobs {
+                Some(0) => anyhow::bail!("--jobs must be at least 1"),
+                Some(jobs) => jobs,
+                None => std::thread::available_parallelism().map_or(1, usize::from),
+            };
+            let options = imost::ablation::AblationOptions { out: out.clone(), jobs, full, quiet };
+            let outcome = imost::ablation::ablate(&ablation, &options)?;
+            print!("{}", outcome.summary.markdown());
+            println!(
+                "results: {} ({} runs, {} of them found finished)",
+                out.display(),
+                outcome.runs.len(),
+                outcome.runs.len() - outcome.ran()
+            );
+            Ok(())
         }
         Command::List => {
             for family in Family::ALL {

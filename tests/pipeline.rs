@@ -49,7 +49,8 @@ fn same_config_and_walk_give_identical_numbers() {
     assert_eq!(continual.after_train_frames.last(), Some(&a.stream.train_frames));
     let final_iou: Vec<Option<f64>> = a.per_scene.iter().map(|s| s.metrics.iou).collect();
     assert_eq!(continual.iou.last(), Some(&final_iou));
-    assert!(continual.forgetting_iou.is_some_and(|f| f >= 0.0), "{:?}", continual.forgetting_iou);
+    // Forgetting may be negative (a scene improved later), but it is defined here.
+    assert!(continual.forgetting_iou.is_some_and(f64::is_finite), "{:?}", continual.forgetting_iou);
 }
 
 #[test]

@@ -1,0 +1,417 @@
+//! Ablations from configuration alone: every variant × sweep point × seed of an
+//! ablation file on one walk, run in parallel, resumable, and summarised as the paper's
+//! tables and figures (Sec. IV, Studies 3 and 4) in a results folder.
+//!
+//! An ablation file names the walk, the seeds, the variants (the TOML files of
+//! `configs/`) and the sweeps (one key of one variant over a list of values):
+//!
+//! ```toml
+//! name = "paper"
+//! seeds = [0, 1, 2]
+//! [walk]
+//! builtin = "five-scenes"        # or path = "walks/mine"
+//! [[variant]]
+//! config = "../configs/imost-embedded.toml"
+//! [[sweep]]
+//! variant = "imost-embedded"
+//! key = "memory.lambda"
+//! values = [0.5, 1.0, 2.0]
+//! ```
+//!
+//! Each run is an ordinary `imost run` whose folder holds its resolved `config.toml`;
+//! a run whose folder already holds the same config and a `metrics.json` is not redone.
+
+mod plots;
+mod summary;
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use imost_core::config::PipelineConfig;
+use imost_core::walk::Walk;
+use imost_core::{ConfigError, Error, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::pipeline::{RunOptions, run, write_config_copy};
+use crate::report::RunReport;
+
+pub use summary::{Summary, SummaryRow};
+
+/// An ablation file.
+#[derive(Debug, Clone, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AblationConfig {
+    /// Names the results folder (`results/<name>` by default).
+    pub name: String,
+    /// Every run is repeated for each seed; numbers are mean ± std over them. Default [0, 1, 2].
+    #[serde(default = "default_seeds")]
+    pub seeds: Vec<u64>,
+    pub walk: WalkSource,
+    #[serde(rename = "variant")]
+    pub variants: Vec<VariantEntry>,
+    #[serde(default, rename = "sweep")]
+    pub sweeps: Vec<Sweep>,
+}
+
+fn default_seeds() -> Vec<u64> {
+    vec![0, 1, 2]
+}
+
+/// The walk every run streams: a walk folder, or a built-in simulated walk rendered
+/// once into the results folder.
+#[derive(Debug, Clone, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WalkSource {
+    /// A built-in walk (`imost sim`), e.g. "five-scenes".
+    pub builtin: Option<String>,
+    /// A walk folder (imost-walk/1), relative to the ablation file.
+    pub path: Option<PathBuf>,
+    /// Render size of a built-in walk. Default 320×240.
+    #[serde(default = "default_width")]
+    pub width: u32,
+    #[serde(default = "default_height")]
+    pub height: u32,
+    /// Frames per scene of a built-in walk, as a multiple of its plan: the demo size.
+    /// Default 0.2.
+    #[serde(default = "default_frames_scale")]
+    pub frames_scale: f64,
+    /// The same with `--full`. Default 1.0 (the whole walk).
+    #[serde(default = "default_full_frames_scale")]
+    pub full_frames_scale: f64,
+}
+
+fn default_width() -> u32 {
+    320
+}
+fn default_height() -> u32 {
+    240
+}
+fn default_frames_scale() -> f64 {
+    0.2
+}
+fn default_full_frames_scale() -> f64 {
+    1.0
+}
+
+/// One variant: a pipeline config file, relative to the ablation file.
+#[derive(Debug, Clone, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VariantEntry {
+    pub config: PathBuf,
+    /// Its name in the report. Default: the config's `name`.
+    pub label: Option<String>,
+}
+
+/// One key of one variant over a list of values (each value × every seed is a run).
+#[derive(Debug, Clone, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sweep {
+    /// The variant's label.
+    pub variant: String,
+    /// A dotted key of the variant's TOML, e.g. "memory.lambda".
+    pub key: String,
+    pub values: Vec<toml::Value>,
+}
+
+impl AblationConfig {
+    /// Parses an ablation file; errors name the file and the key.
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let origin = path.display().to_string();
+        let table: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| ConfigError::invalid("", e.to_string().trim_end()).from_origin(&origin))?;
+        let config: Self = serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
+            let key = e.path().to_string();
+            ConfigError::invalid(if key == "." { "" } else { &key }, e.inner().to_string().trim_end())
+                .from_origin(&origin)
+        })?;
+        if config.seeds.is_empty() {
+            return Err(ConfigError::invalid("seeds", "give at least one seed").from_origin(&origin).into());
+        }
+        if config.variants.is_empty() {
+            return Err(ConfigError::invalid("variant", "give at least one [[variant]]").from_origin(&origin).into());
+        }
+        match (&config.walk.builtin, &config.walk.path) {
+            (Some(_), None) | (None, Some(_)) => {}
+            _ => {
+                return Err(ConfigError::invalid("walk", "give exactly one of `builtin` and `path`")
+                    .from_origin(&origin)
+                    .into());
+            }
+        }
+        for (key, scale) in
+            [("walk.frames_scale", config.walk.frames_scale), ("walk.full_frames_scale", config.walk.full_frames_scale)]
+        {
+            if !(scale.is_finite() && scale > 0.0) {
+                return Err(ConfigError::invalid(key, format!("must be a positive number, found {scale}"))
+                    .from_origin(&origin)
+                    .into());
+            }
+        }
+        Ok(config)
+    }
+}
+
+/// How `imost ablate` runs.
+#[derive(Debug, Clone)]
+pub struct AblationOptions {
+    /// The results folder.
+    pub out: PathBuf,
+    /// Runs at once. The numbers do not depend on it; frames per second do.
+    pub jobs: usize,
+    /// The whole walk (`walk.full_frames_scale`) instead of the demo size.
+    pub full: bool,
+    pub quiet: bool,
+}
+
+/// One planned run.
+#[derive(Debug, Clone)]
+pub struct PlannedRun {
+    pub variant: String,
+    /// "base", or "key=value" for a sweep point.
+    pub point: String,
+    /// The swept key and its value as a number, for plots against it.
+    pub sweep: Option<(String, f64)>,
+    pub seed: u64,
+    /// The resolved pipeline config.
+    pub config_text: String,
+    /// The run's folder inside the results folder.
+    pub dir: PathBuf,
+}
+
+/// A finished run and whether this invocation ran it or found it done.
+#[derive(Debug, Clone)]
+pub struct FinishedRun {
+    pub plan: PlannedRun,
+    pub report: RunReport,
+    pub reused: bool,
+}
+
+/// Expands the ablation into runs, in a fixed order (variants in file order, then their
+/// sweep points, then seeds). Every resolved config is parsed and built here, so a bad
+/// key fails before any run starts.
+pub fn plan(config: &AblationConfig, ablation_dir: &Path, out: &Path) -> Result<Vec<PlannedRun>> {
+    let mut runs = Vec::new();
+    let mut labels = Vec::new();
+    for variant in &config.variants {
+        let path = ablation_dir.join(&variant.config);
+        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+        let origin = path.display().to_string();
+        let base: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| ConfigError::invalid("", e.to_string().trim_end()).from_origin(&origin))?;
+        let parsed = PipelineConfig::from_toml(&text, &origin)?;
+        let label = variant.label.clone().unwrap_or_else(|| parsed.name.clone());
+        if labels.contains(&label) {
+            return Err(Error::InvalidInput(format!("two variants are labelled `{label}`; give one a `label`")));
+        }
+        labels.push(label.clone());
+        let mut points: Vec<(String, Option<(String, f64)>, toml::Table)> =
+            vec![("base".to_owned(), None, base.clone())];
+        for sweep in config.sweeps.iter().filter(|s| s.variant == label) {
+            for value in &sweep.values {
+                let mut table = base.clone();
+                set_key(&mut table, &sweep.key, value.clone())
+                    .map_err(|message| Error::InvalidInput(format!("sweep `{}` of `{label}`: {message}", sweep.key)))?;
+                let number = value.as_float().or_else(|| value.as_integer().map(|i| i as f64));
+                let point = format!("{}={}", sweep.key, value);
+                points.push((point, number.map(|n| (sweep.key.clone(), n)), table));
+            }
+        }
+        for (point, sweep, table) in points {
+            for &seed in &config.seeds {
+                let mut table = table.clone();
+                table.insert("seed".to_owned(), toml::Value::Integer(seed as i64));
+                let config_text = toml::to_string(&table)
+                    .map_err(|e| Error::InvalidInput(format!("cannot write the config of `{label}`: {e}")))?;
+                let run_origin = format!("{origin} ({point}, seed {seed})");
+                PipelineConfig::from_toml(&config_text, &run_origin)?
+                    .build()
+                    .map_err(|e| e.from_origin(&run_origin))?;
+                let dir = out.join("runs").join(file_part(&label)).join(file_part(&point)).join(format!("seed-{seed}"));
+                runs.push(PlannedRun {
+                    variant: label.clone(),
+                    point: point.clone(),
+                    sweep: sweep.clone(),
+                    seed,
+                    config_text,
+                    dir,
+                });
+            }
+        }
+    }
+    for sweep in &config.sweeps {
+        if !labels.contains(&sweep.variant) {
+            return Err(Error::InvalidInput(format!(
+                "a sweep names the variant `{}`, which is not in the ablation; variants: {}",
+                sweep.variant,
+                labels.join(", ")
+            )));
+        }
+    }
+    Ok(runs)
+}
+
+/// Sets a dotted key (`memory.lambda`) in a TOML table, creating missing tables.
+fn set_key(table: &mut toml::Table, key: &str, value: toml::Value) -> std::result::Result<(), String> {
+    let mut parts: Vec<&str> = key.split('.').collect();
+    let last = parts.pop().filter(|p| !p.is_empty()).ok_or_else(|| "an empty key".to_owned())?;
+    let mut current = table;
+    for part in parts {
+        let entry = current.entry(part.to_owned()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        current = entry.as_table_mut().ok_or_else(|| format!("`{part}` is not a table"))?;
+    }
+    current.insert(last.to_owned(), value);
+    Ok(())
+}
+
+/// A label as a folder name.
+fn file_part(label: &str) -> String {
+    label.chars().map(|c| if c.is_ascii_alphanumeric() || "-_.=".contains(c) { c } else { '_' }).collect()
+}
+
+/// What one `imost ablate` did.
+#[derive(Debug, Clone)]
+pub struct AblationOutcome {
+    pub summary: Summary,
+    /// Every run, in plan order.
+    pub runs: Vec<FinishedRun>,
+}
+
+impl AblationOutcome {
+    /// Runs this invocation did (the rest were found finished).
+    pub fn ran(&self) -> usize {
+        self.runs.iter().filter(|r| !r.reused).count()
+    }
+}
+
+/// Runs the ablation in `ablation_file` and writes the results folder. Runs already in
+/// the folder with the same config are reused.
+pub fn ablate(ablation_file: &Path, options: &AblationOptions) -> Result<AblationOutcome> {
+    let config = AblationConfig::from_file(ablation_file)?;
+    let dir = ablation_file.parent().unwrap_or_else(|| Path::new("."));
+    std::fs::create_dir_all(&options.out).map_err(|e| Error::io(&options.out, e))?;
+    let walk_dir = prepare_walk(&config.walk, dir, &options.out, options.full)?;
+    let walk = Walk::open(&walk_dir)?;
+    let planned = plan(&config, dir, &options.out)?;
+    let finished = execute(&walk, planned, options)?;
+    let summary = Summary::new(&config, &walk, &finished, options);
+    summary.write(&options.out, &finished)?;
+    plots::write_all(&options.out, &summary, &finished)?;
+    Ok(AblationOutcome { summary, runs: finished })
+}
+
+/// The walk's folder: the given one, or a built-in walk rendered into `out/walk` (once;
+/// a folder rendered with other settings is an error, never overwritten).
+fn prepare_walk(source: &WalkSource, ablation_dir: &Path, out: &Path, full: bool) -> Result<PathBuf> {
+    if let Some(path) = &source.path {
+        return Ok(ablation_dir.join(path));
+    }
+    let name = source.builtin.as_deref().unwrap_or_default();
+    let scale = if full { source.full_frames_scale } else { source.frames_scale };
+    let stamp =
+        format!("builtin = {name:?}\nwidth = {}\nheight = {}\nframes_scale = {scale}\n", source.width, source.height);
+    let walk_dir = out.join("walk");
+    let stamp_path = out.join("walk.stamp.toml");
+    if walk_dir.join("walk.toml").is_file() {
+        let found = std::fs::read_to_string(&stamp_path).unwrap_or_default();
+        if found == stamp {
+            return Ok(walk_dir);
+        }
+        return Err(Error::InvalidInput(format!(
+            "{} holds a walk rendered with other settings ({}); give another --out or remove it",
+            walk_dir.display(),
+            stamp_path.display()
+        )));
+    }
+    let staging = out.join(".walk.rendering");
+    if staging.exists() {
+        std::fs::remove_dir_all(&staging).map_err(|e| Error::io(&staging, e))?;
+    }
+    imost_sim::builtin_walk(name)?.scaled(source.width, source.height, scale).render(&staging, None)?;
+    std::fs::rename(&staging, &walk_dir).map_err(|e| Error::io(&walk_dir, e))?;
+    crate::report::write_atomically(&stamp_path, stamp.as_bytes())?;
+    Ok(walk_dir)
+}
+
+/// Runs what is not yet done, `options.jobs` at a time, and returns every run in plan
+/// order. A failing run does not stop the others; the first failure is returned after
+/// all have finished, and every finished run stays on disk.
+fn execute(walk: &Walk, planned: Vec<PlannedRun>, options: &AblationOptions) -> Result<Vec<FinishedRun>> {
+    let slots: Vec<Mutex<Option<Result<FinishedRun>>>> = planned.iter().map(|_| Mutex::new(None)).collect();
+    let mut pending = Vec::new();
+    for (i, plan) in planned.iter().enumerate() {
+        match finished_before(plan) {
+            Some(report) => {
+                *lock(&slots[i]) = Some(Ok(FinishedRun { plan: plan.clone(), report, reused: true }));
+            }
+            None => pending.push(i),
+        }
+    }
+    let bar = if options.quiet { ProgressBar::hidden() } else { ProgressBar::new(pending.len() as u64) };
+    if let Ok(style) = ProgressStyle::with_template("{msg:>8} [{bar:40}] {pos}/{len} runs, eta {eta} ({wide_msg})") {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.set_message("ablate");
+    let next = AtomicUsize::new(0);
+    std::thread::scope(|scope| {
+        for _ in 0..options.jobs.max(1).min(pending.len().max(1)) {
+            scope.spawn(|| {
+                while let Some(&i) = pending.get(next.fetch_add(1, Ordering::SeqCst)) {
+                    let plan = &planned[i];
+                    let outcome =
+                        run_one(walk, plan).map(|report| FinishedRun { plan: plan.clone(), report, reused: false });
+                    *lock(&slots[i]) = Some(outcome);
+                    bar.inc(1);
+                }
+            });
+        }
+    });
+    bar.finish_and_clear();
+    let mut finished = Vec::with_capacity(planned.len());
+    let mut first_error = None;
+    for (slot, plan) in slots.into_iter().zip(&planned) {
+        match slot.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner) {
+            Some(Ok(run)) => finished.push(run),
+            Some(Err(error)) => {
+                first_error.get_or_insert(Error::InvalidInput(format!(
+                    "run {} / {} / seed {} failed: {error}",
+                    plan.variant, plan.point, plan.seed
+                )));
+            }
+            None => {}
+        }
+    }
+    match first_error {
+        Some(error) => Err(error),
+        None => Ok(finished),
+    }
+}
+
+fn lock<T>(mutex: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    mutex.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// The report of a run done before with the same config, if any.
+fn finished_before(plan: &PlannedRun) -> Option<RunReport> {
+    let config = std::fs::read_to_string(plan.dir.join("config.toml")).ok()?;
+    if config != plan.config_text {
+        return None;
+    }
+    let metrics = std::fs::read_to_string(plan.dir.join("metrics.json")).ok()?;
+    serde_json::from_str(&metrics).ok()
+}
+
+fn run_one(walk: &Walk, plan: &PlannedRun) -> Result<RunReport> {
+    // A half-finished run from an interrupted ablation leaves no metrics.json; start clean.
+    let metrics = plan.dir.join("metrics.json");
+    if metrics.exists() {
+        std::fs::remove_file(&metrics).map_err(|e| Error::io(&metrics, e))?;
+    }
+    let origin = format!("{} ({}, seed {})", plan.variant, plan.point, plan.seed);
+    let config = PipelineConfig::from_toml(&plan.config_text, &origin)?;
+    write_config_copy(&plan.dir, &plan.config_text)?;
+    run(&config, walk, &RunOptions { out: plan.dir.clone(), quiet: true })
+}

@@ -1,0 +1,372 @@
+//! The ablation's numbers: mean ± std over seeds per variant and sweep point, written
+//! as `report.md` (the paper's Table III layout plus the continual columns), CSV and JSON.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use imost_core::walk::Walk;
+use imost_core::{Error, Result};
+
+use super::{AblationConfig, AblationOptions, FinishedRun};
+use crate::report::{RunReport, write_atomically};
+
+/// A number every run reports, by column name.
+pub struct Metric {
+    pub name: &'static str,
+    pub header: &'static str,
+    /// Printed with this many decimals.
+    pub decimals: usize,
+    pub value: fn(&RunReport) -> Option<f64>,
+}
+
+/// The report's columns, in order.
+pub const METRICS: [Metric; 14] = [
+    Metric { name: "auroc", header: "AUROC↑", decimals: 4, value: |r| r.overall.auroc },
+    Metric { name: "beta", header: "β↓", decimals: 4, value: |r| r.overall.beta },
+    Metric { name: "f1", header: "F1↑", decimals: 4, value: |r| r.overall.f1 },
+    Metric { name: "precision", header: "Precision↑", decimals: 4, value: |r| r.overall.precision },
+    Metric { name: "recall", header: "Recall↑", decimals: 4, value: |r| r.overall.recall },
+    Metric { name: "iou", header: "IoU↑", decimals: 4, value: |r| r.overall.iou },
+    Metric {
+        name: "average_final_iou",
+        header: "avg final IoU↑",
+        decimals: 4,
+        value: |r| r.continual.as_ref().and_then(|c| c.average_final_iou),
+    },
+    Metric {
+        name: "forgetting_iou",
+        header: "forgetting↓",
+        decimals: 4,
+        value: |r| r.continual.as_ref().and_then(|c| c.forgetting_iou),
+    },
+    Metric {
+        name: "backward_transfer_iou",
+        header: "BWT↑",
+        decimals: 4,
+        value: |r| r.continual.as_ref().and_then(|c| c.backward_transfer_iou),
+    },
+    Metric { name: "clusters", header: "clusters", decimals: 1, value: |r| Some(r.memory.clusters.len() as f64) },
+    Metric { name: "nodes", header: "nodes", decimals: 1, value: |r| Some(r.memory.nodes as f64) },
+    Metric {
+        name: "memory_mib",
+        header: "memory MiB",
+        decimals: 2,
+        value: |r| Some(r.memory.bytes as f64 / 1048576.0),
+    },
+    Metric { name: "frames_per_second", header: "frames/s", decimals: 1, value: |r| Some(r.stream.frames_per_second) },
+    Metric { name: "learner_steps", header: "steps", decimals: 0, value: |r| Some(r.stream.learner_steps as f64) },
+];
+
+/// Mean and sample standard deviation (n − 1; 0 for one value) of the defined values.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MeanStd {
+    pub mean: f64,
+    pub std: f64,
+    /// Runs in which the value was defined.
+    pub n: usize,
+}
+
+impl MeanStd {
+    pub fn of(values: &[f64]) -> Option<Self> {
+        let n = values.len();
+        if n == 0 {
+            return None;
+        }
+        let mean = values.iter().sum::<f64>() / n as f64;
+        let var = if n > 1 { values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64 } else { 0.0 };
+        Some(Self { mean, std: var.sqrt(), n })
+    }
+}
+
+/// One variant at one sweep point, over its seeds.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SummaryRow {
+    pub variant: String,
+    pub point: String,
+    /// The swept key and its value, for a sweep point.
+    pub sweep: Option<(String, f64)>,
+    pub seeds: Vec<u64>,
+    /// (metric name, mean ± std), in [`METRICS`] order.
+    pub metrics: Vec<(String, Option<MeanStd>)>,
+    /// Scenes (columns) of the accuracy matrix.
+    pub scenes: Vec<String>,
+    /// Stages (rows) of the accuracy matrix.
+    pub stages: Vec<String>,
+    /// Mean over seeds of the IoU accuracy matrix.
+    pub iou_matrix: Vec<Vec<Option<f64>>>,
+}
+
+impl SummaryRow {
+    pub fn metric(&self, name: &str) -> Option<MeanStd> {
+        self.metrics.iter().find(|(n, _)| n == name).and_then(|(_, m)| *m)
+    }
+}
+
+/// Everything `report.md` and `summary.csv` hold.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Summary {
+    pub ablation: String,
+    pub walk: String,
+    pub train_frames: usize,
+    pub test_frames: usize,
+    pub width: u32,
+    pub height: u32,
+    pub seeds: Vec<u64>,
+    /// Runs at once while measuring (frames per second depend on it).
+    pub jobs: usize,
+    pub rows: Vec<SummaryRow>,
+}
+
+impl Summary {
+    pub fn new(config: &AblationConfig, walk: &Walk, runs: &[FinishedRun], options: &AblationOptions) -> Self {
+        let mut rows: Vec<SummaryRow> = Vec::new();
+        for run in runs {
+            if rows.iter().any(|r| r.variant == run.plan.variant && r.point == run.plan.point) {
+                continue;
+            }
+            let group: Vec<&FinishedRun> =
+                runs.iter().filter(|r| r.plan.variant == run.plan.variant && r.plan.point == run.plan.point).collect();
+            let metrics = METRICS
+                .iter()
+                .map(|m| {
+                    let values: Vec<f64> = group.iter().filter_map(|r| (m.value)(&r.report)).collect();
+                    (m.name.to_owned(), MeanStd::of(&values))
+                })
+                .collect();
+            let continual: Vec<_> = group.iter().filter_map(|r| r.report.continual.as_ref()).collect();
+            let (scenes, stages, iou_matrix) = match continual.first() {
+                Some(first) => {
+                    let matrix = (0..first.iou.len())
+                        .map(|j| {
+                            (0..first.scenes.len())
+                                .map(|i| {
+                                    let values: Vec<f64> = continual
+                                        .iter()
+                                        .filter_map(|c| c.iou.get(j).and_then(|row| row.get(i)).copied().flatten())
+                                        .collect();
+                                    MeanStd::of(&values).map(|m| m.mean)
+                                })
+                                .collect()
+                        })
+                        .collect();
+                    (first.scenes.clone(), first.stages.clone(), matrix)
+                }
+                None => (Vec::new(), Vec::new(), Vec::new()),
+            };
+            rows.push(SummaryRow {
+                variant: run.plan.variant.clone(),
+                point: run.plan.point.clone(),
+                sweep: run.plan.sweep.clone(),
+                seeds: group.iter().map(|r| r.plan.seed).collect(),
+                metrics,
+                scenes,
+                stages,
+                iou_matrix,
+            });
+        }
+        Self {
+            ablation: config.name.clone(),
+            walk: walk.meta.name.clone(),
+            train_frames: walk.train_frames().count(),
+            test_frames: walk.test_frames().count(),
+            width: walk.meta.camera.width,
+            height: walk.meta.camera.height,
+            seeds: config.seeds.clone(),
+            jobs: options.jobs,
+            rows,
+        }
+    }
+
+    /// Writes `report.md`, `summary.csv`, `runs.csv` and `results.json` into `out`.
+    pub fn write(&self, out: &Path, runs: &[FinishedRun]) -> Result<()> {
+        write_atomically(&out.join("report.md"), self.markdown().as_bytes())?;
+        write_atomically(&out.join("summary.csv"), self.summary_csv()?.as_bytes())?;
+        write_atomically(&out.join("runs.csv"), runs_csv(runs)?.as_bytes())?;
+        let reports: Vec<serde_json::Value> = runs
+            .iter()
+            .map(|r| {
+                serde_json::json!({
+                    "variant": r.plan.variant,
+                    "point": r.plan.point,
+                    "seed": r.plan.seed,
+                    "dir": r.plan.dir,
+                    "report": r.report,
+                })
+            })
+            .collect();
+        let json = serde_json::json!({ "summary": self, "runs": reports });
+        let text = serde_json::to_string_pretty(&json)
+            .map_err(|e| Error::InvalidInput(format!("cannot encode the results: {e}")))?;
+        write_atomically(&out.join("results.json"), text.as_bytes())
+    }
+
+    fn base_rows(&self) -> impl Iterator<Item = &SummaryRow> {
+        self.rows.iter().filter(|r| r.point == "base")
+    }
+
+    /// The whole report as Markdown.
+    pub fn markdown(&self) -> String {
+        let mut out = String::new();
+        let _ = writeln!(out, "# Ablation `{}`\n", self.ablation);
+        let _ = writeln!(
+            out,
+            "Walk `{}` at {}×{}: {} train and {} test frames. Every number is mean ± sample std \
+             over seeds {:?}. Final metrics are over all test frames; the continual columns come \
+             from the accuracy matrix (IoU on every scene's test frames after the last train frame \
+             of each scene). Frames per second are of the whole online loop, with {} run(s) at once.\n",
+            self.walk, self.width, self.height, self.train_frames, self.test_frames, self.seeds, self.jobs
+        );
+        let _ = writeln!(out, "## Variants\n");
+        self.table(&mut out, self.base_rows().collect(), |r| r.variant.clone());
+        let swept: Vec<&String> = {
+            let mut keys: Vec<&String> = self.rows.iter().filter_map(|r| r.sweep.as_ref().map(|(k, _)| k)).collect();
+            keys.dedup();
+            keys
+        };
+        for key in swept {
+            let _ = writeln!(out, "\n## Sweep of `{key}`\n");
+            let rows: Vec<&SummaryRow> =
+                self.rows.iter().filter(|r| r.sweep.as_ref().is_some_and(|(k, _)| k == key)).collect();
+            self.table(&mut out, rows, |r| format!("{} {}", r.variant, r.point));
+            let _ = writeln!(out, "\n![IoU and clusters against {key}](plots/sweep-{}.png)", super::file_part(key));
+        }
+        let _ = writeln!(out, "\n## Accuracy matrices (IoU, mean over seeds)\n");
+        for row in self.base_rows() {
+            if row.iou_matrix.is_empty() {
+                continue;
+            }
+            let _ = writeln!(
+                out,
+                "**{}**: rows are after the last train frame of a scene, columns the scene scored.\n",
+                row.variant
+            );
+            let _ = writeln!(out, "| after \\ on | {} |", row.scenes.join(" | "));
+            let _ = writeln!(out, "|---|{}", "---|".repeat(row.scenes.len()));
+            for (stage, cells) in row.stages.iter().zip(&row.iou_matrix) {
+                let cells: Vec<String> =
+                    cells.iter().map(|v| v.map_or("–".to_owned(), |v| format!("{v:.3}"))).collect();
+                let _ = writeln!(out, "| {stage} | {} |", cells.join(" | "));
+            }
+            let _ = writeln!(out);
+        }
+        let _ = writeln!(
+            out,
+            "Plots: `plots/matrix-<variant>.png` (the matrices), `plots/iou-over-time.png` (each scene's IoU after each stage, per variant). Overlays: `overlays.png` (image, ground truth, prediction on test frames of each scene, one row per variant, seed {}).\n",
+            self.seeds.first().copied().unwrap_or_default()
+        );
+        let _ = writeln!(out, "## Orderings\n");
+        for line in self.orderings() {
+            let _ = writeln!(out, "- {line}");
+        }
+        out
+    }
+
+    fn table(&self, out: &mut String, rows: Vec<&SummaryRow>, label: impl Fn(&SummaryRow) -> String) {
+        let headers: Vec<&str> = METRICS.iter().map(|m| m.header).collect();
+        let _ = writeln!(out, "| variant | {} |", headers.join(" | "));
+        let _ = writeln!(out, "|---|{}", "---|".repeat(headers.len()));
+        for row in rows {
+            let cells: Vec<String> = METRICS
+                .iter()
+                .map(|m| match row.metric(m.name) {
+                    Some(v) if row.seeds.len() > 1 => format!("{:.*} ± {:.*}", m.decimals, v.mean, m.decimals, v.std),
+                    Some(v) => format!("{:.*}", m.decimals, v.mean),
+                    None => "–".to_owned(),
+                })
+                .collect();
+            let _ = writeln!(out, "| {} | {} |", label(row), cells.join(" | "));
+        }
+    }
+
+    /// Whether the paper's ordering on IoU and the forgetting claims hold, as sentences.
+    pub fn orderings(&self) -> Vec<String> {
+        let base: Vec<&SummaryRow> = self.base_rows().collect();
+        let find = |name: &str| base.iter().find(|r| r.variant == name).copied();
+        let mut lines = Vec::new();
+        let iou = |r: &SummaryRow| r.metric("iou").map(|m| m.mean);
+        let chain: Vec<&SummaryRow> =
+            ["imost-embedded", "imost-wo-idm", "imost-wo-sam", "wvn"].iter().filter_map(|n| find(n)).collect();
+        if chain.len() >= 2 {
+            let names: Vec<String> = chain
+                .iter()
+                .map(|r| format!("{} ({})", r.variant, iou(r).map_or("–".into(), |v| format!("{v:.3}"))))
+                .collect();
+            let broken: Vec<String> = chain
+                .windows(2)
+                .filter(|w| !matches!((iou(w[0]), iou(w[1])), (Some(a), Some(b)) if a > b))
+                .map(|w| format!("{} ≤ {}", w[0].variant, w[1].variant))
+                .collect();
+            if broken.is_empty() {
+                lines.push(format!("The paper's IoU ordering holds: {}.", names.join(" > ")));
+            } else {
+                lines.push(format!(
+                    "The paper's IoU ordering ({}) does not hold where {}.",
+                    names.join(" > "),
+                    broken.join(", ")
+                ));
+            }
+        }
+        let forgetting = |r: &SummaryRow| r.metric("forgetting_iou").map(|m| m.mean);
+        if let Some(imost) = find("imost-embedded") {
+            for other in ["imost-wo-idm", "wvn"].iter().filter_map(|n| find(n)) {
+                if let (Some(a), Some(b)) = (forgetting(imost), forgetting(other)) {
+                    let verdict = if a < b { "forgets less than" } else { "does not forget less than" };
+                    lines.push(format!("{} ({a:.3}) {verdict} {} ({b:.3}).", imost.variant, other.variant));
+                }
+            }
+            let avg = imost.metric("average_final_iou").map(|m| m.mean);
+            if let (Some(avg), Some(f)) = (avg, forgetting(imost)) {
+                let meets = avg >= 0.90 && f <= 0.03;
+                lines.push(format!(
+                    "{}: average final IoU {avg:.3} (target ≥ 0.90), forgetting {f:.3} (target ≤ 0.03): {}.",
+                    imost.variant,
+                    if meets { "met" } else { "not met" }
+                ));
+            }
+        }
+        lines
+    }
+
+    fn summary_csv(&self) -> Result<String> {
+        let mut writer = csv::Writer::from_writer(Vec::new());
+        let mut header = vec!["variant".to_owned(), "point".to_owned(), "seeds".to_owned()];
+        for m in &METRICS {
+            header.push(format!("{}_mean", m.name));
+            header.push(format!("{}_std", m.name));
+        }
+        writer.write_record(&header).map_err(csv_error)?;
+        for row in &self.rows {
+            let mut record = vec![row.variant.clone(), row.point.clone(), row.seeds.len().to_string()];
+            for m in &METRICS {
+                match row.metric(m.name) {
+                    Some(v) => record.extend([v.mean.to_string(), v.std.to_string()]),
+                    None => record.extend([String::new(), String::new()]),
+                }
+            }
+            writer.write_record(&record).map_err(csv_error)?;
+        }
+        finish_csv(writer)
+    }
+}
+
+fn runs_csv(runs: &[FinishedRun]) -> Result<String> {
+    let mut writer = csv::Writer::from_writer(Vec::new());
+    let mut header = vec!["variant", "point", "seed"];
+    header.extend(METRICS.iter().map(|m| m.name));
+    writer.write_record(&header).map_err(csv_error)?;
+    for run in runs {
+        let mut record = vec![run.plan.variant.clone(), run.plan.point.clone(), run.plan.seed.to_string()];
+        record.extend(METRICS.iter().map(|m| (m.value)(&run.report).map_or(String::new(), |v| v.to_string())));
+        writer.write_record(&record).map_err(csv_error)?;
+    }
+    finish_csv(writer)
+}
+
+fn csv_error(e: csv::Error) -> Error {
+    Error::InvalidInput(format!("cannot write CSV: {e}"))
+}
+
+fn finish_csv(writer: csv::Writer<Vec<u8>>) -> Result<String> {
+    let bytes = writer.into_inner().map_err(|e| Error::InvalidInput(format!("cannot write CSV: {e}")))?;
+    String::from_utf8(bytes).map_err(|e| Error::InvalidInput(format!("CSV is not UTF-8: {e}")))
+}

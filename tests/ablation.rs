@@ -1,0 +1,132 @@
+//! `imost ablate` through the library: the plan, identical numbers whatever the
+//! parallelism, resuming without redoing runs, the files it writes, and its errors.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use imost::ablation::{AblationConfig, AblationOptions, ablate, plan};
+use imost::report::RunReport;
+
+use common::repo_file;
+
+/// A small walk (2 train frames and 2 test frames per scene at 64×48), a fast variant
+/// (FIFO + WVN's MLP on footprint labels) and an ablation over it with two seeds and a
+/// one-point sweep: four runs.
+fn setup(dir: &Path) -> PathBuf {
+    let walk = dir.join("walk");
+    imost::sim::builtin_walk("five-scenes").unwrap().scaled(64, 48, 0.02).render(&walk, None).unwrap();
+    let variant = std::fs::read_to_string(repo_file("configs/wvn-fifo.toml"))
+        .unwrap()
+        .replace("steps_per_frame = 2", "steps_per_frame = 1\npixels_per_node = 128");
+    std::fs::write(dir.join("fast.toml"), variant).unwrap();
+    let ablation = dir.join("ablation.toml");
+    std::fs::write(
+        &ablation,
+        "name = \"small\"\nseeds = [0, 1]\n[walk]\npath = \"walk\"\n[[variant]]\nconfig = \"fast.toml\"\n\
+         [[sweep]]\nvariant = \"wvn-fifo\"\nkey = \"memory.capacity\"\nvalues = [3]\n",
+    )
+    .unwrap();
+    ablation
+}
+
+fn options(out: &Path, jobs: usize) -> AblationOptions {
+    AblationOptions { out: out.to_owned(), jobs, full: false, quiet: true }
+}
+
+/// A run's numbers without its timing.
+fn numbers(mut report: RunReport) -> RunReport {
+    report.stream.seconds = 0.0;
+    report.stream.frames_per_second = 0.0;
+    report
+}
+
+#[test]
+fn the_plan_expands_variants_sweeps_and_seeds_in_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let ablation = setup(dir.path());
+    let config = AblationConfig::from_file(&ablation).unwrap();
+    let runs = plan(&config, dir.path(), &dir.path().join("out")).unwrap();
+    let labels: Vec<(String, u64)> = runs.iter().map(|r| (r.point.clone(), r.seed)).collect();
+    let expected = [("base", 0), ("base", 1), ("memory.capacity=3", 0), ("memory.capacity=3", 1)];
+    assert_eq!(labels, expected.map(|(p, s)| (p.to_owned(), s)));
+    assert!(runs[2].config_text.contains("capacity = 3") && runs[2].config_text.contains("seed = 0"));
+    assert!(runs[0].config_text.contains("capacity = 150") && runs[1].config_text.contains("seed = 1"));
+    assert_eq!(runs[3].sweep, Some(("memory.capacity".to_owned(), 3.0)));
+    assert!(runs[3].dir.ends_with("runs/wvn-fifo/memory.capacity=3/seed-1"));
+}
+
+#[test]
+fn numbers_do_not_depend_on_parallelism_and_finished_runs_are_not_redone() {
+    let dir = tempfile::tempdir().unwrap();
+    let ablation = setup(dir.path());
+    let parallel = ablate(&ablation, &options(&dir.path().join("two"), 2)).unwrap();
+    assert_eq!((parallel.runs.len(), parallel.ran()), (4, 4));
+
+    // Again into the same folder: nothing is run, the numbers are the same.
+    let resumed = ablate(&ablation, &options(&dir.path().join("two"), 2)).unwrap();
+    assert_eq!(resumed.ran(), 0);
+    assert_eq!(resumed.summary, parallel.summary);
+
+    // One run at a time into a fresh folder: every number but the timing is identical.
+    let serial = ablate(&ablation, &options(&dir.path().join("one"), 1)).unwrap();
+    assert_eq!(serial.ran(), 4);
+    for (a, b) in parallel.runs.iter().zip(&serial.runs) {
+        assert_eq!(numbers(a.report.clone()), numbers(b.report.clone()), "{} {}", a.plan.point, a.plan.seed);
+    }
+    // Two seeds give a mean and a spread; the continual columns are filled.
+    let base = &parallel.summary.rows[0];
+    assert_eq!(base.seeds, vec![0, 1]);
+    let iou = base.metric("iou").unwrap();
+    assert_eq!(iou.n, 2);
+    let seeds: Vec<f64> = parallel.runs[..2].iter().map(|r| r.report.overall.iou.unwrap()).collect();
+    assert!((iou.mean - (seeds[0] + seeds[1]) / 2.0).abs() < 1e-12);
+    assert!((iou.std - (seeds[0] - seeds[1]).abs() / 2f64.sqrt()).abs() < 1e-12);
+    assert!(base.metric("forgetting_iou").is_some() && base.iou_matrix.len() == 5);
+
+    // The files a paper needs.
+    let out = dir.path().join("two");
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(report.contains("| wvn-fifo |") && report.contains("## Sweep of `memory.capacity`"), "{report}");
+    assert!(report.contains("| after \\ on | park | brick_road | indoor | street | gravel_road |"), "{report}");
+    let runs_csv = std::fs::read_to_string(out.join("runs.csv")).unwrap();
+    assert_eq!(runs_csv.lines().count(), 1 + 4);
+    assert!(runs_csv.starts_with("variant,point,seed,auroc,beta,f1,precision,recall,iou,average_final_iou"));
+    let summary_csv = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    assert_eq!(summary_csv.lines().count(), 1 + 2);
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    assert_eq!(json["runs"].as_array().map(Vec::len), Some(4));
+    for plot in
+        ["plots/sweep-memory.capacity.png", "plots/iou-over-time.png", "plots/matrix-wvn-fifo.png", "overlays.png"]
+    {
+        let image = image::open(out.join(plot)).unwrap_or_else(|e| panic!("{plot}: {e}"));
+        assert!(image.width() > 100 && image.height() > 20, "{plot}");
+    }
+}
+
+#[test]
+fn bad_ablations_are_refused_before_any_run_naming_the_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let ablation = setup(dir.path());
+    let text = std::fs::read_to_string(&ablation).unwrap();
+    let refused = |edit: &dyn Fn(&str) -> String| {
+        std::fs::write(&ablation, edit(&text)).unwrap();
+        let out = dir.path().join("refused");
+        let message = ablate(&ablation, &options(&out, 1)).unwrap_err().to_string();
+        assert!(!out.join("runs").exists(), "{message}: a run started");
+        message
+    };
+    let message = refused(&|t| t.replace("memory.capacity", "memory.capacitty"));
+    assert!(message.contains("`memory.capacitty`") && message.contains("unknown field"), "{message}");
+    let message = refused(&|t| t.replace("values = [3]", "values = [0]"));
+    assert!(message.contains("`memory.capacity`: must be at least 1"), "{message}");
+    let message = refused(&|t| t.replace("variant = \"wvn-fifo\"", "variant = \"wvn-fifa\""));
+    assert!(message.contains("`wvn-fifa`") && message.contains("variants: wvn-fifo"), "{message}");
+    let message = refused(&|t| t.replace("seeds = [0, 1]", "seeds = []"));
+    assert!(message.contains("ablation.toml") && message.contains("`seeds`"), "{message}");
+    let message = refused(&|t| t.replace("name = ", "nmae = "));
+    assert!(message.contains("ablation.toml") && message.contains("nmae"), "{message}");
+}

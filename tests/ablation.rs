@@ -56,6 +56,14 @@ fn the_plan_expands_variants_sweeps_and_seeds_in_order() {
     assert!(runs[0].config_text.contains("capacity = 150") && runs[1].config_text.contains("seed = 1"));
     assert_eq!(runs[3].sweep, Some(("memory.capacity".to_owned(), 3.0)));
     assert!(runs[3].dir.ends_with("runs/wvn-fifo/memory.capacity=3/seed-1"));
+
+    // A sweep value equal to the base config is the base run itself: one folder.
+    std::fs::write(&ablation, std::fs::read_to_string(&ablation).unwrap().replace("values = [3]", "values = [3, 150]"))
+        .unwrap();
+    let config = AblationConfig::from_file(&ablation).unwrap();
+    let runs = plan(&config, dir.path(), &dir.path().join("out")).unwrap();
+    assert_eq!(runs.len(), 6);
+    assert_eq!((runs[4].point.as_str(), &runs[4].dir), ("memory.capacity=150", &runs[0].dir));
 }
 
 #[test]

@@ -230,7 +230,13 @@ pub fn plan(config: &AblationConfig, ablation_dir: &Path, out: &Path) -> Result<
                 PipelineConfig::from_toml(&config_text, &run_origin)?
                     .build()
                     .map_err(|e| e.from_origin(&run_origin))?;
-                let dir = out.join("runs").join(file_part(&label)).join(file_part(&point)).join(format!("seed-{seed}"));
+                // A sweep value equal to the base config is the same run: share its folder.
+                let dir = match runs.iter().find(|r: &&PlannedRun| r.config_text == config_text) {
+                    Some(same) => same.dir.clone(),
+                    None => {
+                        out.join("runs").join(file_part(&label)).join(file_part(&point)).join(format!("seed-{seed}"))
+                    }
+                };
                 runs.push(PlannedRun {
                     variant: label.clone(),
                     point: point.clone(),
@@ -343,6 +349,9 @@ fn execute(walk: &Walk, planned: Vec<PlannedRun>, options: &AblationOptions) -> 
     let slots: Vec<Mutex<Option<Result<FinishedRun>>>> = planned.iter().map(|_| Mutex::new(None)).collect();
     let mut pending = Vec::new();
     for (i, plan) in planned.iter().enumerate() {
+        if planned[..i].iter().any(|earlier| earlier.dir == plan.dir) {
+            continue; // the same run as an earlier one; filled in below
+        }
         match finished_before(plan) {
             Some(report) => {
                 *lock(&slots[i]) = Some(Ok(FinishedRun { plan: plan.clone(), report, reused: true }));
@@ -370,6 +379,15 @@ fn execute(walk: &Walk, planned: Vec<PlannedRun>, options: &AblationOptions) -> 
         }
     });
     bar.finish_and_clear();
+    for (i, plan) in planned.iter().enumerate() {
+        if let Some(first) = planned[..i].iter().position(|earlier| earlier.dir == plan.dir) {
+            let shared = lock(&slots[first]).as_ref().map(|outcome| match outcome {
+                Ok(run) => Ok(FinishedRun { plan: plan.clone(), report: run.report.clone(), reused: run.reused }),
+                Err(error) => Err(Error::InvalidInput(error.to_string())),
+            });
+            *lock(&slots[i]) = shared;
+        }
+    }
     let mut finished = Vec::with_capacity(planned.len());
     let mut first_error = None;
     for (slot, plan) in slots.into_iter().zip(&planned) {

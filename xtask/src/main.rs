@@ -128,6 +128,13 @@ fn main() -> anyhow::Result<()> {
             if let Some(features) = features {
                 command.args(["--features", &features]);
             }
+            // Runs go in parallel across the cores, so each run's own kernels stay on one
+            // thread: candle's barrier pool and rayon spin-wait when oversubscribed.
+            for variable in ["CANDLE_NUM_THREADS", "RAYON_NUM_THREADS"] {
+                if std::env::var_os(variable).is_none() && jobs != Some(1) {
+                    command.env(variable, "1");
+                }
+            }
             command.args(["--", "ablate"]).arg(std::path::absolute(ablation)?);
             if full {
                 command.arg("--full");

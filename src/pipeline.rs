@@ -113,7 +113,7 @@ impl<'w> TestSet<'w> {
                 }
             };
             let features = components.extractor.extract(&walk.load_image(frame)?)?;
-            cached_bytes += features.data().len() * std::mem::size_of::<f32>();
+            cached_bytes += std::mem::size_of_val(features.data());
             let features = (cached_bytes <= FEATURE_CACHE_BYTES).then_some(features);
             frames.push(TestFrame { frame, column, truth, features });
         }

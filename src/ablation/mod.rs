@@ -208,8 +208,7 @@ pub fn plan(config: &AblationConfig, ablation_dir: &Path, out: &Path) -> Result<
             return Err(Error::InvalidInput(format!("two variants are labelled `{label}`; give one a `label`")));
         }
         labels.push(label.clone());
-        let mut points: Vec<(String, Option<(String, f64)>, toml::Table)> =
-            vec![("base".to_owned(), None, base.clone())];
+        let mut points: Vec<SweepPoint> = vec![("base".to_owned(), None, base.clone())];
         for sweep in config.sweeps.iter().filter(|s| s.variant == label) {
             for value in &sweep.values {
                 let mut table = base.clone();
@@ -259,6 +258,9 @@ pub fn plan(config: &AblationConfig, ablation_dir: &Path, out: &Path) -> Result<
     }
     Ok(runs)
 }
+
+/// A point of a variant: its label, the swept key and value, and its config table.
+type SweepPoint = (String, Option<(String, f64)>, toml::Table);
 
 /// Sets a dotted key (`memory.lambda`) in a TOML table, creating missing tables.
 fn set_key(table: &mut toml::Table, key: &str, value: toml::Value) -> std::result::Result<(), String> {

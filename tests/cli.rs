@@ -171,3 +171,33 @@ fn corrupt_image_and_nan_pose_are_reported_with_file_and_line() {
     let message = assert_clean_failure(&run_with(config, &walk, &out));
     assert!(message.contains("frames.csv line 4, column `qx`"), "{message}");
 }
+
+#[test]
+fn ablate_runs_an_ablation_file_and_refuses_bad_options() {
+    let dir = tempfile::tempdir().unwrap();
+    let variant = std::fs::read_to_string(repo_file("configs/wvn-fifo.toml"))
+        .unwrap()
+        .replace("steps_per_frame = 2", "steps_per_frame = 1\npixels_per_node = 128");
+    std::fs::write(dir.path().join("fast.toml"), variant).unwrap();
+    let ablation = dir.path().join("small.toml");
+    std::fs::write(
+        &ablation,
+        "name = \"small\"\nseeds = [0]\n[walk]\nbuiltin = \"five-scenes\"\nwidth = 64\nheight = 48\n\
+         frames_scale = 0.02\n[[variant]]\nconfig = \"fast.toml\"\n",
+    )
+    .unwrap();
+    let out = dir.path().join("results");
+    let args = ["ablate", ablation.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"];
+    let output = imost(&[&args[..], &["--jobs", "1"]].concat());
+    assert!(output.status.success(), "{}", stderr(&output));
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(stdout.contains("| wvn-fifo |") && stdout.contains("(1 runs, 0 of them found finished)"), "{stdout}");
+    assert!(out.join("report.md").is_file() && out.join("walk/walk.toml").is_file());
+
+    let message = assert_clean_failure(&imost(&[&args[..], &["--jobs", "0"]].concat()));
+    assert!(message.contains("--jobs must be at least 1"), "{message}");
+    // The walk in the folder was rendered at 64×48: other settings are refused, not overwritten.
+    std::fs::write(&ablation, std::fs::read_to_string(&ablation).unwrap().replace("width = 64", "width = 80")).unwrap();
+    let message = assert_clean_failure(&imost(&args));
+    assert!(message.contains("holds a walk rendered with other settings"), "{message}");
+}

@@ -7,6 +7,7 @@
 //! the test frames of every scene are also scored after the last train frame of each
 //! scene (the paper's scene-by-scene protocol), which gives the accuracy matrix.
 
+use std::borrow::Cow;
 use std::fs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -18,7 +19,7 @@ use imost_core::init::rng_for;
 use imost_core::metrics::{BinaryMetrics, ContinualMetrics, MetricsAccumulator};
 use imost_core::node::{NodeStats, PixelSamples};
 use imost_core::walk::{Frame, Walk};
-use imost_core::{Error, FeatureMap, ImageNode, Label, Mask, Pose, Result};
+use imost_core::{Error, FeatureMap, ImageNode, Label, Mask, Pose, Result, ScoreMap};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::overlay::write_overlay;
@@ -97,7 +98,6 @@ impl<'w> TestSet<'w> {
     fn load(walk: &'w Walk, components: &Components, quiet: bool) -> Result<Self> {
         let test: Vec<&Frame> = walk.test_frames().collect();
         let bar = progress_bar(test.len(), "test set", quiet);
-        let mut scenes: Vec<String> = Vec::new();
         let mut frames = Vec::new();
         let mut cached_bytes = 0usize;
         for frame in test {
@@ -105,58 +105,38 @@ impl<'w> TestSet<'w> {
             let Some(truth) = walk.load_mask(frame)? else {
                 continue;
             };
-            let column = match scenes.iter().position(|s| *s == frame.scene) {
-                Some(column) => column,
-                None => {
-                    scenes.push(frame.scene.clone());
-                    scenes.len() - 1
-                }
-            };
             let features = components.extractor.extract(&walk.load_image(frame)?)?;
             cached_bytes += std::mem::size_of_val(features.data());
             let features = (cached_bytes <= FEATURE_CACHE_BYTES).then_some(features);
-            frames.push(TestFrame { frame, column, truth, features });
+            frames.push(TestFrame { frame, column: 0, truth, features });
         }
         bar.finish_and_clear();
         // Columns in the walk's scene order, whatever order the test frames come in.
-        let order: Vec<String> = walk.scenes().into_iter().filter(|s| scenes.contains(s)).collect();
+        let scenes: Vec<String> =
+            walk.scenes().into_iter().filter(|s| frames.iter().any(|t| t.frame.scene == *s)).collect();
         for test in &mut frames {
-            test.column = order.iter().position(|s| *s == scenes[test.column]).unwrap_or(test.column);
+            test.column = scenes.iter().position(|s| *s == test.frame.scene).unwrap_or_default();
         }
-        Ok(Self { scenes: order, frames })
+        Ok(Self { scenes, frames })
     }
 
-    /// The features of `test`, from the cache or extracted again.
-    fn features<'a>(&'a self, walk: &Walk, components: &Components, test: &'a TestFrame) -> Result<FeatureCow<'a>> {
-        match &test.features {
-            Some(features) => Ok(FeatureCow::Cached(features)),
-            None => Ok(FeatureCow::Fresh(components.extractor.extract(&walk.load_image(test.frame)?)?)),
-        }
+    /// The current learner's prediction on `test`, from cached or freshly extracted features.
+    fn predict(&self, walk: &Walk, components: &Components, test: &TestFrame) -> Result<ScoreMap> {
+        let features = match &test.features {
+            Some(features) => Cow::Borrowed(features),
+            None => Cow::Owned(components.extractor.extract(&walk.load_image(test.frame)?)?),
+        };
+        components.learner.predict(&features)
     }
 
     /// One accumulator per scene (column) of the current learner's predictions.
     fn score(&self, walk: &Walk, components: &Components) -> Result<Vec<MetricsAccumulator>> {
         let mut columns = vec![MetricsAccumulator::new(); self.scenes.len()];
         for test in &self.frames {
-            let features = self.features(walk, components, test)?;
-            let prediction = components.learner.predict(features.get())?;
+            let prediction = self.predict(walk, components, test)?;
             columns[test.column].push(prediction.values(), test.truth.labels())?;
         }
         Ok(columns)
-    }
-}
-
-enum FeatureCow<'a> {
-    Cached(&'a FeatureMap),
-    Fresh(FeatureMap),
-}
-
-impl FeatureCow<'_> {
-    fn get(&self) -> &FeatureMap {
-        match self {
-            FeatureCow::Cached(features) => features,
-            FeatureCow::Fresh(features) => features,
-        }
     }
 }
 
@@ -310,8 +290,7 @@ fn evaluate(
     let bar = progress_bar(test_set.frames.len(), "evaluate", options.quiet);
     for test in &test_set.frames {
         bar.inc(1);
-        let features = test_set.features(walk, components, test)?;
-        let prediction = components.learner.predict(features.get())?;
+        let prediction = test_set.predict(walk, components, test)?;
         let (count, acc) = &mut columns[test.column];
         acc.push(prediction.values(), test.truth.labels())?;
         if *count < config.eval.overlays_per_scene {

@@ -92,13 +92,33 @@ enum Command {
     },
 }
 
+/// The online loop allocates and frees megabyte-sized activations every learner step;
+/// glibc's allocator hands them back to the kernel each time (a quarter of the run in
+/// page faults), mimalloc keeps them.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() -> ExitCode {
+    keep_candle_elementwise_ops_on_one_thread();
     match dispatch(Cli::parse().command) {
         Ok(()) => ExitCode::SUCCESS,
         Err(error) => {
             eprintln!("error: {error:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+/// candle's element-wise ops share a pool whose workers spin while they wait. Beside
+/// the pipeline's preparing thread they take the core it needs, and the learner's
+/// tensors are too small to gain from them: measured on 2 cores, the online loop runs at
+/// 2.7 frames/s with the pool and 6–9 without. `CANDLE_NUM_THREADS`, when set, wins.
+#[allow(unsafe_code)]
+fn keep_candle_elementwise_ops_on_one_thread() {
+    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+        // SAFETY: called first in `main`, before any other thread exists, so nothing can
+        // read the environment concurrently.
+        unsafe { std::env::set_var("CANDLE_NUM_THREADS", "1") };
     }
 }
 

@@ -11,19 +11,22 @@ use std::borrow::Cow;
 use std::fs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::mpsc;
 use std::time::Instant;
 
 use imost_core::config::{Components, PipelineConfig};
 use imost_core::footprint::{FootprintParams, project_footprints};
-use imost_core::init::rng_for;
+use imost_core::init::{SeededRng, rng_for};
 use imost_core::metrics::{BinaryMetrics, ContinualMetrics, MetricsAccumulator};
 use imost_core::node::{NodeStats, PixelSamples};
 use imost_core::walk::{Frame, Walk};
-use imost_core::{Error, FeatureMap, ImageNode, Label, Mask, Pose, Result, ScoreMap};
+use imost_core::{
+    Annotator, Error, FeatureExtractor, FeatureMap, ImageNode, Label, Learner, Mask, Memory, Pose, Result, ScoreMap,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::overlay::write_overlay;
-use crate::report::{MemoryReport, RunReport, SceneMetrics, StreamReport, write_atomically};
+use crate::report::{MemoryReport, RunReport, SceneMetrics, StageSeconds, StreamReport, write_atomically};
 
 /// How a run reports progress and where it writes.
 #[derive(Debug, Clone)]
@@ -121,19 +124,30 @@ impl<'w> TestSet<'w> {
     }
 
     /// The current learner's prediction on `test`, from cached or freshly extracted features.
-    fn predict(&self, walk: &Walk, components: &Components, test: &TestFrame) -> Result<ScoreMap> {
+    fn predict(
+        &self,
+        walk: &Walk,
+        extractor: &dyn FeatureExtractor,
+        learner: &dyn Learner,
+        test: &TestFrame,
+    ) -> Result<ScoreMap> {
         let features = match &test.features {
             Some(features) => Cow::Borrowed(features),
-            None => Cow::Owned(components.extractor.extract(&walk.load_image(test.frame)?)?),
+            None => Cow::Owned(extractor.extract(&walk.load_image(test.frame)?)?),
         };
-        components.learner.predict(&features)
+        learner.predict(&features)
     }
 
     /// One accumulator per scene (column) of the current learner's predictions.
-    fn score(&self, walk: &Walk, components: &Components) -> Result<Vec<MetricsAccumulator>> {
+    fn score(
+        &self,
+        walk: &Walk,
+        extractor: &dyn FeatureExtractor,
+        learner: &dyn Learner,
+    ) -> Result<Vec<MetricsAccumulator>> {
         let mut columns = vec![MetricsAccumulator::new(); self.scenes.len()];
         for test in &self.frames {
-            let prediction = self.predict(walk, components, test)?;
+            let prediction = self.predict(walk, extractor, learner, test)?;
             columns[test.column].push(prediction.values(), test.truth.labels())?;
         }
         Ok(columns)
@@ -163,6 +177,72 @@ fn progress_bar(len: usize, message: &'static str, quiet: bool) -> ProgressBar {
     bar
 }
 
+/// Train frames prepared ahead of the learner: enough to hide an uneven frame, few
+/// enough that their feature maps stay small beside the memory.
+const PREPARE_AHEAD: usize = 2;
+
+/// One train frame's features and mask, made on the preparing thread. Nothing in it
+/// depends on the learner, so preparing ahead changes no number.
+struct PreparedFrame {
+    features: FeatureMap,
+    mask: Mask,
+    truth: Option<Mask>,
+    extract_seconds: f64,
+    annotate_seconds: f64,
+}
+
+/// What the preparing thread needs of the run: the walk, the poses and the two
+/// components that never learn.
+struct Preparer<'a> {
+    walk: &'a Walk,
+    train: &'a [&'a Frame],
+    poses: &'a [Pose],
+    params: FootprintParams,
+    extractor: &'a dyn FeatureExtractor,
+    annotator: &'a dyn Annotator,
+}
+
+impl Preparer<'_> {
+    /// Features (paper Sec. III-A), footprint prompts (eq. 1) and the annotator's mask
+    /// (Sec. III-B) of train frame `i`.
+    fn prepare(&self, i: usize) -> Result<PreparedFrame> {
+        let (frame, meta) = (self.train[i], &self.walk.meta);
+        let started = Instant::now();
+        let image = self.walk.load_image(frame)?;
+        let features = self.extractor.extract(&image)?;
+        let extracted = Instant::now();
+        let prompts = project_footprints(
+            &meta.camera,
+            &meta.base_from_camera,
+            &meta.base_from_footprint,
+            self.poses,
+            i,
+            &self.params,
+        );
+        let mask = self.annotator.annotate(&image, &features, &prompts)?;
+        let truth = self.walk.load_mask(frame)?;
+        Ok(PreparedFrame {
+            features,
+            mask,
+            truth,
+            extract_seconds: (extracted - started).as_secs_f64(),
+            annotate_seconds: extracted.elapsed().as_secs_f64(),
+        })
+    }
+
+    /// Prepares every train frame in order into `sender`, stopping at the first error
+    /// (which is sent) or when the learner's side hangs up.
+    fn run(&self, sender: &mpsc::SyncSender<Result<PreparedFrame>>) {
+        for i in 0..self.train.len() {
+            let prepared = self.prepare(i);
+            let failed = prepared.is_err();
+            if sender.send(prepared).is_err() || failed {
+                return;
+            }
+        }
+    }
+}
+
 fn stream(
     config: &PipelineConfig,
     walk: &Walk,
@@ -170,106 +250,186 @@ fn stream(
     test_set: &TestSet,
     options: &RunOptions,
 ) -> Result<StreamOutcome> {
-    let meta = &walk.meta;
-    let train: Vec<_> = walk.train_frames().collect();
+    let train: Vec<&Frame> = walk.train_frames().collect();
     let poses: Vec<Pose> = train.iter().map(|f| f.world_from_base).collect();
-    let params = FootprintParams { d_max_m: config.online.d_max_m, footprint_width_m: meta.footprint_width_m };
-    let mut node_rng = rng_for(config.seed, "node.pixels");
-    let mut sample_rng = rng_for(config.seed, "memory.sample");
-    let mut step_rng = rng_for(config.seed, "learner.step");
-    let events_path = options.out.join("events.jsonl");
-    let mut events = std::io::BufWriter::new(fs::File::create(&events_path).map_err(|e| Error::io(&events_path, e))?);
-    let mut annotation = MetricsAccumulator::new();
-    let mut has_annotation_truth = false;
-    let (mut without_supervision, mut offered, mut steps) = (0, 0, 0);
-    let mut final_loss = None;
-    let mut travel_m = 0.0;
-    // A stage ends at the last train frame of each scene.
-    let stage_end: Vec<bool> =
-        (0..train.len()).map(|i| train[i + 1..].iter().all(|later| later.scene != train[i].scene)).collect();
-    let continual = config.eval.continual && !test_set.frames.is_empty();
-    let (mut stages, mut stage_ends, mut stage_rows) = (Vec::new(), Vec::new(), Vec::new());
-    let mut evaluation_seconds = 0.0;
-    let bar = progress_bar(train.len(), "stream", options.quiet);
-    let started = Instant::now();
-    for (i, frame) in train.iter().enumerate() {
-        if i > 0 {
-            travel_m += (poses[i].translation.vector - poses[i - 1].translation.vector).norm();
-        }
-        'learn: {
-            let image = walk.load_image(frame)?;
-            let features = components.extractor.extract(&image)?;
-            let prompts =
-                project_footprints(&meta.camera, &meta.base_from_camera, &meta.base_from_footprint, &poses, i, &params);
-            let mask = components.annotator.annotate(&image, &features, &prompts)?;
-            if let Some(truth) = walk.load_mask(frame)? {
-                let scores: Vec<f32> =
-                    mask.labels().iter().map(|l| f32::from(u8::from(*l == Label::Traversable))).collect();
-                annotation.push(&scores, truth.labels())?;
-                has_annotation_truth = true;
+    let preparer = Preparer {
+        walk,
+        train: &train,
+        poses: &poses,
+        params: FootprintParams { d_max_m: config.online.d_max_m, footprint_width_m: walk.meta.footprint_width_m },
+        extractor: &*components.extractor,
+        annotator: &*components.annotator,
+    };
+    let (memory, learner) = (&mut components.memory, &mut components.learner);
+    // The learner's small matrices gain nothing from threads, and in the shared rayon
+    // pool its GEMMs would queue behind the extractor's jobs: it gets a pool of its own.
+    let learner_pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .thread_name(|_| "imost-learn".to_owned())
+        .build()
+        .map_err(|e| Error::InvalidInput(format!("cannot start the learner's thread: {e}")))?;
+    // Feature extraction and annotation of the next frames run on their own thread,
+    // beside the learner's steps on this one (paper Fig. 2's stages as a pipeline).
+    std::thread::scope(|scope| {
+        let (sender, prepared) = mpsc::sync_channel(PREPARE_AHEAD);
+        let preparer = &preparer;
+        std::thread::Builder::new()
+            .name("imost-prepare".to_owned())
+            .spawn_scoped(scope, move || preparer.run(&sender))
+            .map_err(|e| Error::io(&options.out, e))?;
+        let mut learning = Learning::new(config, options)?;
+        let mut evaluation_seconds = 0.0;
+        let (mut stages, mut stage_ends, mut stage_rows) = (Vec::new(), Vec::new(), Vec::new());
+        // A stage ends at the last train frame of each scene.
+        let stage_end: Vec<bool> =
+            (0..train.len()).map(|i| train[i + 1..].iter().all(|later| later.scene != train[i].scene)).collect();
+        let continual = config.eval.continual && !test_set.frames.is_empty();
+        let bar = progress_bar(train.len(), "stream", options.quiet);
+        let started = Instant::now();
+        for (i, frame) in train.iter().enumerate() {
+            let next = prepared
+                .recv()
+                .map_err(|_| Error::InvalidInput("the feature and annotation thread stopped".to_owned()))??;
+            if i > 0 {
+                learning.travel_m += (poses[i].translation.vector - poses[i - 1].translation.vector).norm();
             }
-            if mask.count(Label::Traversable) < config.online.min_traversable_pixels {
-                without_supervision += 1;
-                break 'learn;
-            }
-            let node = ImageNode {
-                id: frame.index,
-                scene: frame.scene.clone(),
-                world_from_base: frame.world_from_base,
-                travel_m,
-                stats: NodeStats::of_traversable(&features, &mask)?,
-                samples: PixelSamples::draw(&features, &mask, config.online.pixels_per_node, &mut node_rng)?,
-            };
-            offered += 1;
-            for event in components.memory.insert(node) {
-                let line = serde_json::json!({ "frame": frame.index, "event": event });
-                writeln!(events, "{line}").map_err(|e| Error::io(&events_path, e))?;
-            }
-            for _ in 0..config.online.steps_per_frame {
-                let report = {
-                    let batch = components.memory.sample(config.online.batch_nodes, &mut sample_rng);
-                    if batch.is_empty() {
-                        break;
-                    }
-                    components.learner.train_step(&batch, &mut step_rng)?
-                };
-                components.memory.report_losses(&report.node_losses);
-                final_loss = Some(report.loss);
-                steps += 1;
+            learner_pool.install(|| learning.learn(frame, next, memory.as_mut(), learner.as_mut()))?;
+            bar.inc(1);
+            // The last stage's row is the final evaluation, scored after the stream.
+            if continual && stage_end[i] && i + 1 < train.len() {
+                let scoring = Instant::now();
+                let row: Vec<BinaryMetrics> = test_set
+                    .score(walk, preparer.extractor, learner.as_ref())?
+                    .iter()
+                    .map(MetricsAccumulator::finish)
+                    .collect();
+                evaluation_seconds += scoring.elapsed().as_secs_f64();
+                stages.push(frame.scene.clone());
+                stage_ends.push(i + 1);
+                stage_rows.push(row);
             }
         }
-        bar.inc(1);
-        // The last stage's row is the final evaluation, scored after the stream.
-        if continual && stage_end[i] && i + 1 < train.len() {
-            let scoring = Instant::now();
-            let row: Vec<BinaryMetrics> =
-                test_set.score(walk, components)?.iter().map(MetricsAccumulator::finish).collect();
-            evaluation_seconds += scoring.elapsed().as_secs_f64();
-            stages.push(frame.scene.clone());
-            stage_ends.push(i + 1);
-            stage_rows.push(row);
-        }
-    }
-    bar.finish_and_clear();
-    events.flush().map_err(|e| Error::io(&events_path, e))?;
-    // The online loop's own time: the stage evaluations are not part of it.
-    let seconds = (started.elapsed().as_secs_f64() - evaluation_seconds).max(0.0);
-    Ok(StreamOutcome {
-        report: StreamReport {
-            train_frames: train.len(),
-            frames_without_supervision: without_supervision,
-            nodes_offered: offered,
-            learner_steps: steps,
-            final_loss,
-            seconds,
-            frames_per_second: if seconds > 0.0 { train.len() as f64 / seconds } else { 0.0 },
-        },
-        annotation: has_annotation_truth.then(|| annotation.finish()),
-        stages,
-        stage_ends,
-        stage_rows,
-        last_stage: train.last().map(|f| f.scene.clone()),
+        bar.finish_and_clear();
+        // The online loop's own time: the stage evaluations are not part of it.
+        let seconds = (started.elapsed().as_secs_f64() - evaluation_seconds).max(0.0);
+        Ok(StreamOutcome {
+            annotation: learning.has_annotation_truth.then(|| learning.annotation.finish()),
+            report: learning.finish(train.len(), seconds)?,
+            stages,
+            stage_ends,
+            stage_rows,
+            last_stage: train.last().map(|f| f.scene.clone()),
+        })
     })
+}
+
+/// The learner's side of the online loop: nodes, memory, learner steps and counters.
+struct Learning<'c> {
+    online: &'c imost_core::config::OnlineConfig,
+    node_rng: SeededRng,
+    sample_rng: SeededRng,
+    step_rng: SeededRng,
+    events_path: PathBuf,
+    events: std::io::BufWriter<fs::File>,
+    annotation: MetricsAccumulator,
+    has_annotation_truth: bool,
+    without_supervision: usize,
+    offered: usize,
+    steps: usize,
+    final_loss: Option<f32>,
+    travel_m: f64,
+    stage_seconds: StageSeconds,
+}
+
+impl<'c> Learning<'c> {
+    fn new(config: &'c PipelineConfig, options: &RunOptions) -> Result<Self> {
+        let events_path = options.out.join("events.jsonl");
+        let events = std::io::BufWriter::new(fs::File::create(&events_path).map_err(|e| Error::io(&events_path, e))?);
+        Ok(Self {
+            online: &config.online,
+            node_rng: rng_for(config.seed, "node.pixels"),
+            sample_rng: rng_for(config.seed, "memory.sample"),
+            step_rng: rng_for(config.seed, "learner.step"),
+            events_path,
+            events,
+            annotation: MetricsAccumulator::new(),
+            has_annotation_truth: false,
+            without_supervision: 0,
+            offered: 0,
+            steps: 0,
+            final_loss: None,
+            travel_m: 0.0,
+            stage_seconds: StageSeconds::default(),
+        })
+    }
+
+    /// One train frame: its image node N(F, M, V) into the memory (Sec. III-C), then K
+    /// learner steps on batches the memory samples, with per-node losses fed back.
+    fn learn(
+        &mut self,
+        frame: &Frame,
+        prepared: PreparedFrame,
+        memory: &mut dyn Memory,
+        learner: &mut dyn Learner,
+    ) -> Result<()> {
+        let started = Instant::now();
+        self.stage_seconds.extract += prepared.extract_seconds;
+        self.stage_seconds.annotate += prepared.annotate_seconds;
+        let PreparedFrame { features, mask, truth, .. } = prepared;
+        if let Some(truth) = truth {
+            let scores: Vec<f32> =
+                mask.labels().iter().map(|l| f32::from(u8::from(*l == Label::Traversable))).collect();
+            self.annotation.push(&scores, truth.labels())?;
+            self.has_annotation_truth = true;
+        }
+        if mask.count(Label::Traversable) < self.online.min_traversable_pixels {
+            self.without_supervision += 1;
+            self.stage_seconds.learn += started.elapsed().as_secs_f64();
+            return Ok(());
+        }
+        let node = ImageNode {
+            id: frame.index,
+            scene: frame.scene.clone(),
+            world_from_base: frame.world_from_base,
+            travel_m: self.travel_m,
+            stats: NodeStats::of_traversable(&features, &mask)?,
+            samples: PixelSamples::draw(&features, &mask, self.online.pixels_per_node, &mut self.node_rng)?,
+        };
+        drop(features);
+        self.offered += 1;
+        for event in memory.insert(node) {
+            let line = serde_json::json!({ "frame": frame.index, "event": event });
+            writeln!(self.events, "{line}").map_err(|e| Error::io(&self.events_path, e))?;
+        }
+        for _ in 0..self.online.steps_per_frame {
+            let report = {
+                let batch = memory.sample(self.online.batch_nodes, &mut self.sample_rng);
+                if batch.is_empty() {
+                    break;
+                }
+                learner.train_step(&batch, &mut self.step_rng)?
+            };
+            memory.report_losses(&report.node_losses);
+            self.final_loss = Some(report.loss);
+            self.steps += 1;
+        }
+        self.stage_seconds.learn += started.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    fn finish(mut self, train_frames: usize, seconds: f64) -> Result<StreamReport> {
+        self.events.flush().map_err(|e| Error::io(&self.events_path, e))?;
+        Ok(StreamReport {
+            train_frames,
+            frames_without_supervision: self.without_supervision,
+            nodes_offered: self.offered,
+            learner_steps: self.steps,
+            final_loss: self.final_loss,
+            seconds,
+            frames_per_second: if seconds > 0.0 { train_frames as f64 / seconds } else { 0.0 },
+            stage_seconds: self.stage_seconds,
+        })
+    }
 }
 
 type Evaluation = (BinaryMetrics, Vec<SceneMetrics>);
@@ -290,7 +450,7 @@ fn evaluate(
     let bar = progress_bar(test_set.frames.len(), "evaluate", options.quiet);
     for test in &test_set.frames {
         bar.inc(1);
-        let prediction = test_set.predict(walk, components, test)?;
+        let prediction = test_set.predict(walk, &*components.extractor, &*components.learner, test)?;
         let (count, acc) = &mut columns[test.column];
         acc.push(prediction.values(), test.truth.labels())?;
         if *count < config.eval.overlays_per_scene {

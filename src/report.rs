@@ -35,6 +35,32 @@ pub struct StreamReport {
     /// Wall time of the whole online loop (all stages), seconds.
     pub seconds: f64,
     pub frames_per_second: f64,
+    /// Busy seconds per stage. Feature extraction and annotation of the next frames run
+    /// beside the learner on the current one, so these can add up to more than `seconds`.
+    #[serde(default)]
+    pub stage_seconds: StageSeconds,
+}
+
+/// Busy time of each stage of the online loop, summed over the stream.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StageSeconds {
+    /// Image decoding and dense features.
+    pub extract: f64,
+    /// Footprint projection and the annotator's mask.
+    pub annotate: f64,
+    /// Node statistics, memory insertion and the learner's steps.
+    pub learn: f64,
+}
+
+impl RunReport {
+    /// Zeroes every wall-clock figure, leaving what must be identical across runs of
+    /// the same config, seed and walk.
+    pub fn without_timing(mut self) -> Self {
+        self.stream.seconds = 0.0;
+        self.stream.frames_per_second = 0.0;
+        self.stream.stage_seconds = StageSeconds::default();
+        self
+    }
 }
 
 /// Everything one `imost run` measured.
@@ -131,11 +157,15 @@ impl RunReport {
         }
         let _ = writeln!(
             out,
-            "stream: {} train frames ({} without supervision), {} learner steps, {:.1} frames/s",
+            "stream: {} train frames ({} without supervision), {} learner steps, {:.1} frames/s \
+             (busy: extract {:.1} s, annotate {:.1} s, learn {:.1} s)",
             self.stream.train_frames,
             self.stream.frames_without_supervision,
             self.stream.learner_steps,
-            self.stream.frames_per_second
+            self.stream.frames_per_second,
+            self.stream.stage_seconds.extract,
+            self.stream.stage_seconds.annotate,
+            self.stream.stage_seconds.learn,
         );
         out
     }

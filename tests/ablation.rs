@@ -37,10 +37,8 @@ fn options(out: &Path, jobs: usize) -> AblationOptions {
 }
 
 /// A run's numbers without its timing.
-fn numbers(mut report: RunReport) -> RunReport {
-    report.stream.seconds = 0.0;
-    report.stream.frames_per_second = 0.0;
-    report
+fn numbers(report: RunReport) -> RunReport {
+    report.without_timing()
 }
 
 #[test]

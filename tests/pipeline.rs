@@ -21,10 +21,7 @@ fn same_config_and_walk_give_identical_numbers() {
     let config = load("configs/wvn-fifo.toml");
     let report = |name: &str| {
         let options = RunOptions { out: dir.path().join(name), quiet: true };
-        let mut report = run(&config, &walk, &options).unwrap();
-        report.stream.seconds = 0.0;
-        report.stream.frames_per_second = 0.0;
-        report
+        run(&config, &walk, &options).unwrap().without_timing()
     };
     let (a, b) = (report("a"), report("b"));
     assert_eq!(a, b);

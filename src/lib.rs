@@ -18,6 +18,7 @@ pub use imost_annotators as annotators;
 pub use imost_burn as burn;
 pub use imost_candle as candle;
 pub use imost_extractors as extractors;
+pub use imost_import as import;
 pub use imost_learners as learners;
 pub use imost_memories as memories;
 pub use imost_memory_reservoir as memory_reservoir;

@@ -50,6 +50,44 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Import a ROS1 bag or a ROS2 MCAP file into a walk: images undistorted, poses
+    /// interpolated at image stamps, every frame `train` (see configs/import/).
+    Import {
+        /// The recording (.bag or .mcap).
+        recording: PathBuf,
+        /// The walk folder to create.
+        #[arg(long, required_unless_present = "list")]
+        out: Option<PathBuf>,
+        /// An import TOML (topics, calibration, poses, mounting); the flags below override it.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// sensor_msgs/Image or CompressedImage topic.
+        #[arg(long)]
+        image_topic: Option<String>,
+        /// nav_msgs/Odometry or geometry_msgs/PoseStamped topic.
+        #[arg(long)]
+        pose_topic: Option<String>,
+        /// sensor_msgs/CameraInfo topic.
+        #[arg(long)]
+        camera_info_topic: Option<String>,
+        /// A ROS camera-calibration YAML file.
+        #[arg(long)]
+        calibration: Option<PathBuf>,
+        /// Output width and height (default the calibration's; one alone keeps the aspect).
+        #[arg(long)]
+        width: Option<u32>,
+        #[arg(long)]
+        height: Option<u32>,
+        /// Keep a frame every this many metres travelled.
+        #[arg(long)]
+        every_m: Option<f64>,
+        /// Keep at most this many frames per second.
+        #[arg(long)]
+        rate_hz: Option<f64>,
+        /// Print the recording's topics, types and message counts, and import nothing.
+        #[arg(long)]
+        list: bool,
+    },
     /// Print every registered plugin, per trait, sorted.
     List,
     /// Render a simulated walk (a walk file, or a built-in walk by name: five-scenes).
@@ -148,6 +186,52 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
                 outcome.runs.len(),
                 outcome.runs.len() - outcome.ran()
             );
+            Ok(())
+        }
+        Command::Import {
+            recording,
+            out,
+            config,
+            image_topic,
+            pose_topic,
+            camera_info_topic,
+            calibration,
+            width,
+            height,
+            every_m,
+            rate_hz,
+            list,
+        } => {
+            if list {
+                for (topic, datatype, count) in imost::import::recording::topics(&recording)? {
+                    println!("{topic:<40} {datatype:<36} {count}");
+                }
+                return Ok(());
+            }
+            let mut spec = match &config {
+                Some(path) => imost::import::ImportSpec::from_file(path)?,
+                None => imost::import::ImportSpec::default(),
+            };
+            // Flags override the file; a flag given replaces the file's other sources.
+            if let Some(topic) = image_topic {
+                spec.image_topic = topic;
+            }
+            if let Some(topic) = pose_topic {
+                spec.pose_topic = Some(topic);
+                spec.poses_file = None;
+            }
+            if camera_info_topic.is_some() || calibration.is_some() {
+                spec.intrinsics = None;
+                spec.camera_info_topic = camera_info_topic;
+                spec.calibration_file = calibration.map(|p| std::path::absolute(&p).unwrap_or(p));
+            }
+            spec.width = width.or(spec.width);
+            spec.height = height.or(spec.height);
+            spec.every_m = every_m.or(spec.every_m);
+            spec.rate_hz = rate_hz.or(spec.rate_hz);
+            let out = out.context("--out is required")?;
+            let report = imost::import::import(&recording, &out, &spec)?;
+            println!("{}: {report}", out.display());
             Ok(())
         }
         Command::List => {

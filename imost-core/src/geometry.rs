@@ -92,6 +92,12 @@ impl PinholeCamera {
         Ok(())
     }
 
+    /// The same camera at another resolution: intrinsics scaled per axis.
+    pub fn resized(&self, width: u32, height: u32) -> Self {
+        let (sx, sy) = (f64::from(width) / f64::from(self.width), f64::from(height) / f64::from(self.height));
+        Self { width, height, fx: self.fx * sx, fy: self.fy * sy, cx: self.cx * sx, cy: self.cy * sy }
+    }
+
     /// Projects a point in the camera frame to pixel coordinates (continuous; pixel
     /// (0, 0) covers [0, 1)²). `None` when the point is behind the camera.
     pub fn project(&self, p_in_camera: &Point3<f64>) -> Option<Point2<f64>> {

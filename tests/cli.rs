@@ -201,3 +201,76 @@ fn ablate_runs_an_ablation_file_and_refuses_bad_options() {
     let message = assert_clean_failure(&imost(&args));
     assert!(message.contains("holds a walk rendered with other settings"), "{message}");
 }
+
+/// The real recordings in `../shared/data/`; the test fails saying so when they are missing.
+fn shared_data(name: &str) -> std::path::PathBuf {
+    let path = repo_file("../shared/data").join(name);
+    assert!(path.is_file(), "{} is missing: this test reads the real recordings in ../shared/data/", path.display());
+    path
+}
+
+#[test]
+fn both_real_bags_import_into_walks_that_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let t265 = dir.path().join("t265");
+    let bag = shared_data("t265_locoffice_odometry_fisheye.bag");
+    let config = repo_file("configs/import/t265-locoffice.toml");
+    let output = imost(&[
+        "import",
+        bag.to_str().unwrap(),
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        t265.to_str().unwrap(),
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(String::from_utf8_lossy(&output.stdout).contains("2 of 3 images written"));
+
+    // The road bag has no poses: a straight drive at 10 m/s as a TUM file, the calibration
+    // YAML given by flag.
+    let road = dir.path().join("road");
+    let bag = shared_data("utbm_road_stereo_bgr8.bag");
+    let listing = imost(&["import", bag.to_str().unwrap(), "--list"]);
+    let listing = String::from_utf8_lossy(&listing.stdout);
+    assert!(listing.contains("/BB2_9211442/left/image_raw") && listing.contains("sensor_msgs/Image"), "{listing}");
+    let config = std::fs::read_to_string(repo_file("configs/import/utbm-road.toml")).unwrap();
+    std::fs::write(dir.path().join("road.toml"), config).unwrap();
+    // The bag's clock: 2016; a trajectory over a wide window around it.
+    std::fs::write(dir.path().join("utbm-road.tum"), "1.0e9 0 0 0 0 0 0 1\n2.0e9 1.0e10 0 0 0 0 0 1\n").unwrap();
+    let calibration = shared_data("utbm_bb2_left.yaml");
+    let road_toml = dir.path().join("road.toml");
+    let args = ["import", bag.to_str().unwrap(), "--config", road_toml.to_str().unwrap()];
+    let output = imost(
+        &[&args[..], &["--calibration", calibration.to_str().unwrap(), "--out", road.to_str().unwrap()]].concat(),
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(
+        String::from_utf8_lossy(&output.stdout).contains("5 of 5 images written"),
+        "{}",
+        String::from_utf8_lossy(&output.stdout)
+    );
+
+    for walk in [&t265, &road] {
+        let out = dir.path().join("run");
+        let output = imost(&[
+            "run",
+            repo_file("configs/wvn-fifo.toml").to_str().unwrap(),
+            "--walk",
+            walk.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ]);
+        assert!(output.status.success(), "{}: {}", walk.display(), stderr(&output));
+        assert!(out.join("metrics.json").is_file());
+    }
+    // The road walk moved (10 m/s): its train frames became nodes the learner trained on.
+    let metrics = std::fs::read_to_string(dir.path().join("run/metrics.json")).unwrap();
+    assert!(metrics.contains("\"train_frames\": 5"), "{metrics}");
+
+    // Bad input: a recording that is not one, a missing topic.
+    let not_a_bag = dir.path().join("notes.bag");
+    std::fs::write(&not_a_bag, "hello").unwrap();
+    let message = assert_clean_failure(&imost(&["import", not_a_bag.to_str().unwrap(), "--list"]));
+    assert!(message.contains("notes.bag") && message.contains("neither a ROS1 bag"), "{message}");
+}

@@ -90,7 +90,12 @@ impl Calibration {
         let yaml: Yaml = serde_norway::from_str(&text).map_err(|e| Error::parse(path, None, None, e.to_string()))?;
         let k = &yaml.camera_matrix.data;
         if k.len() != 9 {
-            return Err(Error::parse(path, None, Some("camera_matrix"), format!("expected 9 values, found {}", k.len())));
+            return Err(Error::parse(
+                path,
+                None,
+                Some("camera_matrix"),
+                format!("expected 9 values, found {}", k.len()),
+            ));
         }
         let d = yaml.distortion_coefficients.map(|m| m.data).unwrap_or_default();
         let distortion = Self::distortion(&yaml.distortion_model, &d)
@@ -207,7 +212,15 @@ mod tests {
     fn undistortion_straightens_a_line_the_lens_bent() {
         // Render what a barrel-distorted lens records of a straight vertical line at
         // normalised x = 0.4, then undistort it: the line is straight again.
-        let lens = Calibration { width: 128, height: 96, fx: 100.0, fy: 100.0, cx: 63.5, cy: 47.5, ..camera(Distortion::PlumbBob([-0.3, 0.1, 0.0, 0.0, 0.0])) };
+        let lens = Calibration {
+            width: 128,
+            height: 96,
+            fx: 100.0,
+            fy: 100.0,
+            cx: 63.5,
+            cy: 47.5,
+            ..camera(Distortion::PlumbBob([-0.3, 0.1, 0.0, 0.0, 0.0]))
+        };
         let recorded = RgbImage::from_fn(128, 96, |u, v| {
             // Invert the distortion numerically for this recorded pixel's ray.
             let (xd, yd) = ((f64::from(u) - lens.cx) / lens.fx, (f64::from(v) - lens.cy) / lens.fy);
@@ -237,7 +250,10 @@ mod tests {
     #[test]
     fn models_and_files_are_read_and_bad_ones_refused() {
         assert_eq!(Calibration::distortion("plumb_bob", &[0.0; 5]), Ok(Distortion::None));
-        assert!(matches!(Calibration::distortion("equidistant", &[0.1, 0.0, 0.0, 0.0]), Ok(Distortion::Equidistant(_))));
+        assert!(matches!(
+            Calibration::distortion("equidistant", &[0.1, 0.0, 0.0, 0.0]),
+            Ok(Distortion::Equidistant(_))
+        ));
         assert!(Calibration::distortion("rational_polynomial", &[0.1, 0.0, 0.0, 0.0, 0.0, 0.2, 0.0, 0.0]).is_err());
         assert!(Calibration::distortion("plumb_bob", &[f64::NAN]).unwrap_err().contains("not finite"));
         let identity = camera(Distortion::None);
@@ -246,8 +262,12 @@ mod tests {
         assert!(identity.undistort(&RgbImage::new(10, 10)).unwrap_err().contains("calibration is for 64×48"));
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("bad.yaml");
-        std::fs::write(&path, "image_width: 4\nimage_height: 3\ncamera_matrix: {rows: 3, cols: 3, data: [1, 0]}\n").unwrap();
+        std::fs::write(&path, "image_width: 4\nimage_height: 3\ncamera_matrix: {rows: 3, cols: 3, data: [1, 0]}\n")
+            .unwrap();
         let error = Calibration::from_yaml_file(&path).unwrap_err().to_string();
-        assert!(error.contains("bad.yaml") && error.contains("camera_matrix") && error.contains("expected 9"), "{error}");
+        assert!(
+            error.contains("bad.yaml") && error.contains("camera_matrix") && error.contains("expected 9"),
+            "{error}"
+        );
     }
 }

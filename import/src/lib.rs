@@ -203,7 +203,11 @@ pub fn import(recording: &Path, out: &Path, spec: &ImportSpec) -> Result<ImportR
         name: spec.name.clone().unwrap_or_else(|| stem(recording)),
         camera: output_camera,
         base_from_camera,
-        base_from_footprint: spec.robot.base_from_footprint.to_pose().map_err(|m| spec.error("robot.base_from_footprint", m))?,
+        base_from_footprint: spec
+            .robot
+            .base_from_footprint
+            .to_pose()
+            .map_err(|m| spec.error("robot.base_from_footprint", m))?,
         footprint_width_m: spec.robot.footprint_width_m,
     };
     let scene = spec.scene.clone().unwrap_or_else(|| meta.name.clone());
@@ -232,7 +236,10 @@ pub fn import(recording: &Path, out: &Path, spec: &ImportSpec) -> Result<ImportR
                 (image.header.stamp_ns, Decoded::Compressed(image))
             }
             other => {
-                return Err(at_message(&m, format!("images must be sensor_msgs/Image or CompressedImage, found {other}")));
+                return Err(at_message(
+                    &m,
+                    format!("images must be sensor_msgs/Image or CompressedImage, found {other}"),
+                ));
             }
         };
         let stamp = stamp_of(header_ns, &m);

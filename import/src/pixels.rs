@@ -106,7 +106,15 @@ mod tests {
     use crate::messages::Header;
 
     fn raw<'a>(encoding: &str, width: u32, height: u32, step: u32, data: &'a [u8]) -> RawImage<'a> {
-        RawImage { header: Header::default(), height, width, encoding: encoding.into(), is_bigendian: false, step, data }
+        RawImage {
+            header: Header::default(),
+            height,
+            width,
+            encoding: encoding.into(),
+            is_bigendian: false,
+            step,
+            data,
+        }
     }
 
     #[test]

@@ -98,7 +98,10 @@ impl TfTree {
     ) -> Result<(), String> {
         let (parent, child) = (strip(parent).to_owned(), strip(child).to_owned());
         let entry = self.edges.entry(child.clone()).or_insert_with(|| {
-            (parent.clone(), if is_static { Edge::Static(Pose::identity()) } else { Edge::Dynamic(PoseTrack::default()) })
+            (
+                parent.clone(),
+                if is_static { Edge::Static(Pose::identity()) } else { Edge::Dynamic(PoseTrack::default()) },
+            )
         });
         if entry.0 != parent {
             return Err(format!("frame `{child}` has parent `{}` and `{parent}`", entry.0));
@@ -158,7 +161,10 @@ impl TfTree {
             known.extend(self.edges.values().map(|(p, _)| p.as_str()));
             known.sort_unstable();
             known.dedup();
-            return Err(format!("no tf chain from `{source}` to `{target}`; frames in the recording: {}", known.join(", ")));
+            return Err(format!(
+                "no tf chain from `{source}` to `{target}`; frames in the recording: {}",
+                known.join(", ")
+            ));
         };
         let meet = up_from_source[common];
         let target_depth = up_from_target.iter().position(|f| *f == meet).unwrap_or(0);
@@ -218,6 +224,8 @@ mod tests {
         assert_eq!(tree.lookup("map", "camera", 11).unwrap(), None, "past the moving edge's samples");
         let error = tree.lookup("map", "lidar", 5).unwrap_err();
         assert!(error.contains("no tf chain from `lidar` to `map`") && error.contains("base, camera, map, odom"));
-        assert!(tree.add("other", "base", 0, [0.0; 3], identity, false).unwrap_err().contains("parent `odom` and `other`"));
+        assert!(
+            tree.add("other", "base", 0, [0.0; 3], identity, false).unwrap_err().contains("parent `odom` and `other`")
+        );
     }
 }

@@ -65,7 +65,11 @@ fn check_rosbag_index(path: &Path) -> Result<()> {
     let bad = |message: String| Error::parse(path, None, None, message);
     let length = fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
     let mut head = Vec::new();
-    fs::File::open(path).map_err(|e| Error::io(path, e))?.take(64 * 1024).read_to_end(&mut head).map_err(|e| Error::io(path, e))?;
+    fs::File::open(path)
+        .map_err(|e| Error::io(path, e))?
+        .take(64 * 1024)
+        .read_to_end(&mut head)
+        .map_err(|e| Error::io(path, e))?;
     let u32_at = |at: usize| head.get(at..at + 4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize);
     let header_len = u32_at(ROSBAG_MAGIC.len()).ok_or_else(|| bad("the bag ends inside its header".into()))?;
     let (mut at, end) = (ROSBAG_MAGIC.len() + 4, ROSBAG_MAGIC.len() + 4 + header_len);
@@ -75,7 +79,8 @@ fn check_rosbag_index(path: &Path) -> Result<()> {
     let mut index_pos = None;
     while at + 4 <= end {
         let field_len = u32_at(at).unwrap_or(usize::MAX);
-        let field = head.get(at + 4..(at + 4).saturating_add(field_len)).ok_or_else(|| bad("bad bag header field".into()))?;
+        let field =
+            head.get(at + 4..(at + 4).saturating_add(field_len)).ok_or_else(|| bad("bad bag header field".into()))?;
         if let Some(value) = field.strip_prefix(b"index_pos=") {
             index_pos = value.try_into().ok().map(u64::from_le_bytes);
         }
@@ -108,7 +113,12 @@ fn read_rosbag(path: &Path, visit: &mut dyn FnMut(RecordedMessage<'_>) -> Result
                 }
                 MessageRecord::MessageData(data) => {
                     let (topic, datatype) = connections.get(&data.conn_id).ok_or_else(|| {
-                        Error::parse(path, None, None, format!("message on connection {} before its record", data.conn_id))
+                        Error::parse(
+                            path,
+                            None,
+                            None,
+                            format!("message on connection {} before its record", data.conn_id),
+                        )
                     })?;
                     visit(RecordedMessage {
                         topic,
@@ -152,7 +162,12 @@ fn read_mcap(path: &Path, visit: &mut dyn FnMut(RecordedMessage<'_>) -> Result<(
                 }
                 Record::Message { header, data } => {
                     let (topic, datatype, encoding) = channels.get(&header.channel_id).ok_or_else(|| {
-                        Error::parse(path, None, None, format!("message on channel {} before its record", header.channel_id))
+                        Error::parse(
+                            path,
+                            None,
+                            None,
+                            format!("message on channel {} before its record", header.channel_id),
+                        )
                     })?;
                     // Messages in other encodings (JSON, protobuf) are none of ROS's types.
                     if let Some(encoding) = *encoding {

@@ -141,7 +141,8 @@ impl ImportSpec {
     /// Reads an import TOML, naming the file and key of anything wrong.
     pub fn from_file(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let mut spec: Self = toml::from_str(&text).map_err(|e| Error::parse(path, None, None, e.to_string().trim_end()))?;
+        let mut spec: Self =
+            toml::from_str(&text).map_err(|e| Error::parse(path, None, None, e.to_string().trim_end()))?;
         spec.base_dir = path.parent().map(Path::to_owned).unwrap_or_default();
         spec.origin = Some(path.display().to_string());
         Ok(spec)
@@ -166,11 +167,16 @@ impl ImportSpec {
         if self.image_topic.is_empty() {
             return Err(self.error("image_topic", "name the image topic (--image-topic)"));
         }
-        let calibrations = [self.camera_info_topic.is_some(), self.calibration_file.is_some(), self.intrinsics.is_some()];
+        let calibrations =
+            [self.camera_info_topic.is_some(), self.calibration_file.is_some(), self.intrinsics.is_some()];
         match calibrations.iter().filter(|&&b| b).count() {
             0 => return Err(self.error("intrinsics", NO_CALIBRATION)),
             1 => {}
-            _ => return Err(self.error("intrinsics", "give only one of camera_info_topic, calibration_file, [intrinsics]")),
+            _ => {
+                return Err(
+                    self.error("intrinsics", "give only one of camera_info_topic, calibration_file, [intrinsics]")
+                );
+            }
         }
         match (&self.pose_topic, &self.poses_file) {
             (Some(_), Some(_)) => return Err(self.error("poses_file", "give pose_topic or poses_file, not both")),
@@ -184,7 +190,9 @@ impl ImportSpec {
         }
         match (&self.base_from_camera, &self.camera_frame) {
             (None, None) => return Err(self.error("base_from_camera", NO_MOUNTING)),
-            (Some(_), Some(_)) => return Err(self.error("camera_frame", "give base_from_camera or camera_frame, not both")),
+            (Some(_), Some(_)) => {
+                return Err(self.error("camera_frame", "give base_from_camera or camera_frame, not both"));
+            }
             (None, Some(_)) if self.base_frame.is_none() => {
                 return Err(self.error("base_frame", "camera_frame needs base_frame to look the camera up from"));
             }
@@ -239,7 +247,9 @@ pub fn read_tum(path: &Path) -> Result<PoseTrack> {
         if !t.is_finite() {
             return Err(Error::parse(path, line_no, None, format!("timestamp {t} is not finite")));
         }
-        track.push((t * 1e9).round() as i64, [tx, ty, tz], [qx, qy, qz, qw]).map_err(|m| Error::parse(path, line_no, None, m))?;
+        track
+            .push((t * 1e9).round() as i64, [tx, ty, tz], [qx, qy, qz, qw])
+            .map_err(|m| Error::parse(path, line_no, None, m))?;
     }
     if track.is_empty() {
         return Err(Error::parse(path, None, None, "no poses"));

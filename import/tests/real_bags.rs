@@ -98,8 +98,10 @@ fn the_road_bag_imports_undistorted_with_a_tum_trajectory() {
     // bgr8 read the right way round: the sky (top right) is blue, not orange.
     let image = walk.load_image(&walk.frames[0]).unwrap();
     let mean = |channel: usize| {
-        let block: Vec<f64> =
-            (280..300).flat_map(|x| (0..10).map(move |y| (x, y))).map(|(x, y)| f64::from(image.get_pixel(x, y).0[channel])).collect();
+        let block: Vec<f64> = (280..300)
+            .flat_map(|x| (0..10).map(move |y| (x, y)))
+            .map(|(x, y)| f64::from(image.get_pixel(x, y).0[channel]))
+            .collect();
         block.iter().sum::<f64>() / block.len() as f64
     };
     assert!(mean(2) > mean(0) + 10.0, "sky R {} B {}", mean(0), mean(2));

@@ -5,6 +5,7 @@
 //! what it measured ([`report`], [`overlay`]). The `imost` binary is its command line.
 
 pub mod ablation;
+pub mod checkpoint;
 pub mod overlay;
 pub mod pipeline;
 pub mod report;

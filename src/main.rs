@@ -31,6 +31,13 @@ enum Command {
         /// No progress bars.
         #[arg(long)]
         quiet: bool,
+        /// Save a checkpoint (learner, optimiser, memory, RNGs, position) into <out>/checkpoint
+        /// after every N train frames, atomically.
+        #[arg(long, value_name = "N")]
+        checkpoint_every: Option<usize>,
+        /// Go on from <out>/checkpoint: the final numbers are those of an uninterrupted run.
+        #[arg(long)]
+        resume: bool,
     },
     /// Run an ablation file (variants × sweeps × seeds on one walk) and write its report,
     /// CSV, JSON, plots and overlays. Finished runs in the results folder are reused.
@@ -162,10 +169,14 @@ fn keep_candle_elementwise_ops_on_one_thread() {
 
 fn dispatch(command: Command) -> anyhow::Result<()> {
     match command {
-        Command::Run { config, walk, out, quiet } => {
+        Command::Run { config, walk, out, quiet, checkpoint_every, resume } => {
             let text = std::fs::read_to_string(&config).with_context(|| format!("cannot read {}", config.display()))?;
             let parsed = PipelineConfig::from_toml(&text, &config.display().to_string())?;
-            run_and_print(&parsed, &text, &walk, &out, quiet)
+            if checkpoint_every == Some(0) {
+                anyhow::bail!("--checkpoint-every must be at least 1");
+            }
+            let options = RunOptions { out: out.clone(), quiet, checkpoint_every, resume };
+            run_and_print(&parsed, &text, &walk, &options)
         }
         Command::Ablate { ablation, out, jobs, full, quiet } => {
             let config = imost::ablation::AblationConfig::from_file(&ablation)?;
@@ -288,7 +299,8 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
                 eprintln!("rendering the demo walk to {}", walk_dir.display());
             }
             imost::sim::builtin_walk("five-scenes")?.scaled(320, 240, frames_scale).render(&walk_dir, None)?;
-            run_and_print(&parsed, &text, &walk_dir, &out.join("run"), quiet)
+            let options = RunOptions { out: out.join("run"), quiet, checkpoint_every: None, resume: false };
+            run_and_print(&parsed, &text, &walk_dir, &options)
         }
     }
 }
@@ -300,11 +312,11 @@ fn check_scale(frames_scale: f64) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn run_and_print(config: &PipelineConfig, text: &str, walk: &Path, out: &Path, quiet: bool) -> anyhow::Result<()> {
+fn run_and_print(config: &PipelineConfig, text: &str, walk: &Path, options: &RunOptions) -> anyhow::Result<()> {
     let walk = Walk::open(walk)?;
-    write_config_copy(out, text)?;
-    let report = run(config, &walk, &RunOptions { out: out.to_owned(), quiet })?;
+    write_config_copy(&options.out, text)?;
+    let report = run(config, &walk, options)?;
     print!("{}", report.summary());
-    println!("results: {}", out.display());
+    println!("results: {}", options.out.display());
     Ok(())
 }

@@ -25,6 +25,7 @@ use imost_core::{
 };
 use indicatif::{ProgressBar, ProgressStyle};
 
+use crate::checkpoint::{self, StreamState};
 use crate::overlay::write_overlay;
 use crate::report::{MemoryReport, RunReport, SceneMetrics, StageSeconds, StreamReport, write_atomically};
 
@@ -35,6 +36,10 @@ pub struct RunOptions {
     pub out: PathBuf,
     /// No progress bars.
     pub quiet: bool,
+    /// Save a checkpoint after every this many train frames.
+    pub checkpoint_every: Option<usize>,
+    /// Go on from the checkpoint in `out`, if there is one.
+    pub resume: bool,
 }
 
 /// Runs `config` on `walk`: streams, learns, evaluates, and writes the results to
@@ -75,6 +80,11 @@ pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result
         continual,
     };
     report.write_json(&options.out.join("metrics.json"))?;
+    // The run is complete: its checkpoint would only redo the end of it.
+    let checkpoint = checkpoint::folder(&options.out);
+    if options.checkpoint_every.is_some() && checkpoint.exists() {
+        fs::remove_dir_all(&checkpoint).map_err(|e| Error::io(&checkpoint, e))?;
+    }
     Ok(report)
 }
 
@@ -230,10 +240,10 @@ impl Preparer<'_> {
         })
     }
 
-    /// Prepares every train frame in order into `sender`, stopping at the first error
-    /// (which is sent) or when the learner's side hangs up.
-    fn run(&self, sender: &mpsc::SyncSender<Result<PreparedFrame>>) {
-        for i in 0..self.train.len() {
+    /// Prepares the train frames from `start` on, in order, into `sender`, stopping at
+    /// the first error (which is sent) or when the learner's side hangs up.
+    fn run(&self, start: usize, sender: &mpsc::SyncSender<Result<PreparedFrame>>) {
+        for i in start..self.train.len() {
             let prepared = self.prepare(i);
             let failed = prepared.is_err();
             if sender.send(prepared).is_err() || failed {
@@ -270,23 +280,38 @@ fn stream(
         .map_err(|e| Error::InvalidInput(format!("cannot start the learner's thread: {e}")))?;
     // Feature extraction and annotation of the next frames run on their own thread,
     // beside the learner's steps on this one (paper Fig. 2's stages as a pipeline).
+    let identity = checkpoint::Identity::of(
+        &serde_json::to_string(config).map_err(|e| Error::InvalidInput(format!("cannot encode the config: {e}")))?,
+        walk,
+    )?;
+    let mut learning = Learning::new(config, options)?;
+    let (mut stages, mut stage_ends, mut stage_rows) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut start, mut seconds_before) = (0, 0.0);
+    if options.resume {
+        if let Some((state, annotation)) = checkpoint::load(&options.out, &identity, memory.as_mut(), learner.as_mut())?
+        {
+            start = state.position;
+            seconds_before = state.seconds;
+            learning.restore(&state, annotation)?;
+            (stages, stage_ends, stage_rows) = (state.stages, state.stage_ends, state.stage_rows);
+        }
+    }
     std::thread::scope(|scope| {
         let (sender, prepared) = mpsc::sync_channel(PREPARE_AHEAD);
         let preparer = &preparer;
         std::thread::Builder::new()
             .name("imost-prepare".to_owned())
-            .spawn_scoped(scope, move || preparer.run(&sender))
+            .spawn_scoped(scope, move || preparer.run(start, &sender))
             .map_err(|e| Error::io(&options.out, e))?;
-        let mut learning = Learning::new(config, options)?;
         let mut evaluation_seconds = 0.0;
-        let (mut stages, mut stage_ends, mut stage_rows) = (Vec::new(), Vec::new(), Vec::new());
         // A stage ends at the last train frame of each scene.
         let stage_end: Vec<bool> =
             (0..train.len()).map(|i| train[i + 1..].iter().all(|later| later.scene != train[i].scene)).collect();
         let continual = config.eval.continual && !test_set.frames.is_empty();
         let bar = progress_bar(train.len(), "stream", options.quiet);
         let started = Instant::now();
-        for (i, frame) in train.iter().enumerate() {
+        bar.set_position(start as u64);
+        for (i, frame) in train.iter().enumerate().skip(start) {
             let next = prepared
                 .recv()
                 .map_err(|_| Error::InvalidInput("the feature and annotation thread stopped".to_owned()))??;
@@ -308,10 +333,27 @@ fn stream(
                 stage_ends.push(i + 1);
                 stage_rows.push(row);
             }
+            if options.checkpoint_every.is_some_and(|n| n > 0 && (i + 1) % n == 0) && i + 1 < train.len() {
+                let scoring = Instant::now();
+                let state = learning.state(
+                    i + 1,
+                    (stages.clone(), stage_ends.clone(), stage_rows.clone()),
+                    seconds_before + started.elapsed().as_secs_f64() - evaluation_seconds,
+                )?;
+                checkpoint::save(
+                    &options.out,
+                    &identity,
+                    &state,
+                    memory.as_ref(),
+                    learner.as_ref(),
+                    &learning.annotation,
+                )?;
+                evaluation_seconds += scoring.elapsed().as_secs_f64();
+            }
         }
         bar.finish_and_clear();
-        // The online loop's own time: the stage evaluations are not part of it.
-        let seconds = (started.elapsed().as_secs_f64() - evaluation_seconds).max(0.0);
+        // The online loop's own time: the stage evaluations and checkpoints are not part of it.
+        let seconds = (seconds_before + started.elapsed().as_secs_f64() - evaluation_seconds).max(0.0);
         Ok(StreamOutcome {
             annotation: learning.has_annotation_truth.then(|| learning.annotation.finish()),
             report: learning.finish(train.len(), seconds)?,
@@ -344,7 +386,17 @@ struct Learning<'c> {
 impl<'c> Learning<'c> {
     fn new(config: &'c PipelineConfig, options: &RunOptions) -> Result<Self> {
         let events_path = options.out.join("events.jsonl");
-        let events = std::io::BufWriter::new(fs::File::create(&events_path).map_err(|e| Error::io(&events_path, e))?);
+        // Not truncated here: a resumed run cuts it back to its checkpoint's length.
+        let file = fs::OpenOptions::new()
+            .create(true)
+            .write(true)
+            .truncate(false)
+            .open(&events_path)
+            .map_err(|e| Error::io(&events_path, e))?;
+        if !options.resume {
+            file.set_len(0).map_err(|e| Error::io(&events_path, e))?;
+        }
+        let events = std::io::BufWriter::new(file);
         Ok(Self {
             online: &config.online,
             node_rng: rng_for(config.seed, "node.pixels"),
@@ -414,6 +466,55 @@ impl<'c> Learning<'c> {
             self.steps += 1;
         }
         self.stage_seconds.learn += started.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    /// The state a checkpoint saves, after `position` train frames; flushes the events.
+    fn state(
+        &mut self,
+        position: usize,
+        (stages, stage_ends, stage_rows): (Vec<String>, Vec<usize>, Vec<Vec<BinaryMetrics>>),
+        seconds: f64,
+    ) -> Result<StreamState> {
+        self.events.flush().map_err(|e| Error::io(&self.events_path, e))?;
+        let file = self.events.get_ref();
+        file.sync_all().map_err(|e| Error::io(&self.events_path, e))?;
+        let events_bytes = file.metadata().map_err(|e| Error::io(&self.events_path, e))?.len();
+        Ok(StreamState {
+            position,
+            without_supervision: self.without_supervision,
+            offered: self.offered,
+            steps: self.steps,
+            final_loss: self.final_loss,
+            travel_m: self.travel_m,
+            has_annotation_truth: self.has_annotation_truth,
+            node_rng: self.node_rng.clone(),
+            sample_rng: self.sample_rng.clone(),
+            step_rng: self.step_rng.clone(),
+            stages,
+            stage_ends,
+            stage_rows,
+            seconds,
+            events_bytes,
+        })
+    }
+
+    /// Takes up a checkpoint's state, cutting `events.jsonl` back to its length then.
+    fn restore(&mut self, state: &StreamState, annotation: MetricsAccumulator) -> Result<()> {
+        self.events.flush().map_err(|e| Error::io(&self.events_path, e))?;
+        let file = self.events.get_mut();
+        file.set_len(state.events_bytes).map_err(|e| Error::io(&self.events_path, e))?;
+        std::io::Seek::seek(file, std::io::SeekFrom::End(0)).map_err(|e| Error::io(&self.events_path, e))?;
+        self.without_supervision = state.without_supervision;
+        self.offered = state.offered;
+        self.steps = state.steps;
+        self.final_loss = state.final_loss;
+        self.travel_m = state.travel_m;
+        self.has_annotation_truth = state.has_annotation_truth;
+        self.node_rng = state.node_rng.clone();
+        self.sample_rng = state.sample_rng.clone();
+        self.step_rng = state.step_rng.clone();
+        self.annotation = annotation;
         Ok(())
     }
 

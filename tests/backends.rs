@@ -56,14 +56,24 @@ fn every_linked_backend_runs_the_pipeline_like_candle() {
         let reference = run(
             &config_on("candle", learner),
             &walk,
-            &RunOptions { out: dir.path().join(format!("candle-{learner}")), quiet: true },
+            &RunOptions {
+                out: dir.path().join(format!("candle-{learner}")),
+                quiet: true,
+                checkpoint_every: None,
+                resume: false,
+            },
         )
         .unwrap();
         for backend in imost::learners::linked_backends().into_iter().filter(|b| b.as_str() != "candle") {
             let report = run(
                 &config_on(backend.as_str(), learner),
                 &walk,
-                &RunOptions { out: dir.path().join(format!("{backend}-{learner}")), quiet: true },
+                &RunOptions {
+                    out: dir.path().join(format!("{backend}-{learner}")),
+                    quiet: true,
+                    checkpoint_every: None,
+                    resume: false,
+                },
             )
             .unwrap();
             let (auroc_a, auroc_b) = (reference.overall.auroc.unwrap(), report.overall.auroc.unwrap());
@@ -91,7 +101,12 @@ fn fastsam_runs_the_pipeline_where_the_ort_runtime_is_linked() {
     }
     let dir = tempfile::tempdir().unwrap();
     let walk = Walk::open(&common::tiny_walk(dir.path())).unwrap();
-    let report = run(&config, &walk, &RunOptions { out: dir.path().join("fastsam"), quiet: true }).unwrap();
+    let report = run(
+        &config,
+        &walk,
+        &RunOptions { out: dir.path().join("fastsam"), quiet: true, checkpoint_every: None, resume: false },
+    )
+    .unwrap();
     assert!(report.stream.learner_steps > 0, "FastSAM's masks fed the learner");
     assert!(report.overall.auroc.is_some());
 }

@@ -20,7 +20,7 @@ fn same_config_and_walk_give_identical_numbers() {
     let walk = Walk::open(&tiny_walk(dir.path())).unwrap();
     let config = load("configs/wvn-fifo.toml");
     let report = |name: &str| {
-        let options = RunOptions { out: dir.path().join(name), quiet: true };
+        let options = RunOptions { out: dir.path().join(name), quiet: true, checkpoint_every: None, resume: false };
         run(&config, &walk, &options).unwrap().without_timing()
     };
     let (a, b) = (report("a"), report("b"));
@@ -56,7 +56,12 @@ fn the_accuracy_matrix_can_be_turned_off() {
     let walk = Walk::open(&tiny_walk(dir.path())).unwrap();
     let text = std::fs::read_to_string(repo_file("configs/wvn-fifo.toml")).unwrap() + "\n[eval]\ncontinual = false\n";
     let config = PipelineConfig::from_toml(&text, "no-continual").unwrap();
-    let report = run(&config, &walk, &RunOptions { out: dir.path().join("run"), quiet: true }).unwrap();
+    let report = run(
+        &config,
+        &walk,
+        &RunOptions { out: dir.path().join("run"), quiet: true, checkpoint_every: None, resume: false },
+    )
+    .unwrap();
     assert!(report.continual.is_none());
     assert!(report.overall.iou.is_some());
 }

@@ -73,4 +73,17 @@ pub trait Learner: Send {
 
     /// Restores weights written by [`save`](Learner::save); a file of another shape is refused.
     fn load(&mut self, path: &Path) -> Result<()>;
+
+    /// Writes everything a resumed run needs to go on bit for bit: the weights, the
+    /// optimiser's state and its step count. Learners that cannot say so refuse.
+    fn save_checkpoint(&self, path: &Path) -> Result<()> {
+        let _ = path;
+        Err(crate::Error::InvalidInput("this learner backend cannot checkpoint its optimiser (use candle)".into()))
+    }
+
+    /// Restores what [`save_checkpoint`](Learner::save_checkpoint) wrote.
+    fn load_checkpoint(&mut self, path: &Path) -> Result<()> {
+        let _ = path;
+        Err(crate::Error::InvalidInput("this learner backend cannot checkpoint its optimiser (use candle)".into()))
+    }
 }

@@ -60,6 +60,31 @@ impl MetricsAccumulator {
         Ok(())
     }
 
+    /// The collected pixels as bytes (f32 score, then 0 or 1), for checkpoints.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut out = Vec::with_capacity(self.pixels.len() * 5);
+        for &(score, truth) in &self.pixels {
+            out.extend_from_slice(&score.to_le_bytes());
+            out.push(u8::from(truth));
+        }
+        out
+    }
+
+    /// Reads what [`Self::to_bytes`] wrote; `None` if the length or a flag is wrong.
+    pub fn from_bytes(bytes: &[u8]) -> Option<Self> {
+        if bytes.len() % 5 != 0 {
+            return None;
+        }
+        let pixels = bytes
+            .chunks_exact(5)
+            .map(|c| match c[4] {
+                0 | 1 => Some((f32::from_le_bytes([c[0], c[1], c[2], c[3]]), c[4] == 1)),
+                _ => None,
+            })
+            .collect::<Option<_>>()?;
+        Some(Self { pixels })
+    }
+
     /// Merges another accumulator's pixels into this one.
     pub fn extend(&mut self, other: &MetricsAccumulator) {
         self.pixels.extend_from_slice(&other.pixels);

@@ -90,6 +90,15 @@ fn write_error(path: &Path, message: String) -> Error {
 
 /// Writes `tensors` to `path` (little-endian f32).
 pub fn save(tensors: &[NamedTensor], path: &Path) -> imost_core::Result<()> {
+    save_with_metadata(tensors, None, path)
+}
+
+/// [`save`] with string metadata in the file's header (a checkpoint's step count).
+pub fn save_with_metadata(
+    tensors: &[NamedTensor],
+    metadata: Option<HashMap<String, String>>,
+    path: &Path,
+) -> imost_core::Result<()> {
     let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = tensors
         .iter()
         .map(|t| (t.name.clone(), t.values.iter().flat_map(|v| v.to_le_bytes()).collect(), t.shape.clone()))
@@ -102,7 +111,7 @@ pub fn save(tensors: &[NamedTensor], path: &Path) -> imost_core::Result<()> {
                 .map_err(|e| write_error(path, format!("cannot write tensor `{name}`: {e}")))
         })
         .collect::<imost_core::Result<Vec<_>>>()?;
-    safetensors::serialize_to_file(views, None, path)
+    safetensors::serialize_to_file(views, metadata, path)
         .map_err(|e| write_error(path, format!("cannot write weights: {e}")))
 }
 
@@ -158,4 +167,12 @@ mod tests {
         std::fs::write(&path, b"garbage").unwrap();
         assert!(load(&tensors, &path).unwrap_err().to_string().contains("not a safetensors"));
     }
+}
+
+/// The string metadata of a file [`save_with_metadata`] wrote.
+pub fn read_metadata(path: &Path) -> imost_core::Result<HashMap<String, String>> {
+    let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_owned(), source })?;
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
+        .map_err(|e| write_error(path, format!("not a safetensors file: {e}")))?;
+    Ok(header.metadata().clone().unwrap_or_default())
 }

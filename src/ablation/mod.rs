@@ -433,5 +433,5 @@ fn run_one(walk: &Walk, plan: &PlannedRun) -> Result<RunReport> {
     let origin = format!("{} ({}, seed {})", plan.variant, plan.point, plan.seed);
     let config = PipelineConfig::from_toml(&plan.config_text, &origin)?;
     write_config_copy(&plan.dir, &plan.config_text)?;
-    run(&config, walk, &RunOptions { out: plan.dir.clone(), quiet: true })
+    run(&config, walk, &RunOptions { out: plan.dir.clone(), quiet: true, checkpoint_every: None, resume: false })
 }

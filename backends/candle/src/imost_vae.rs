@@ -3,7 +3,6 @@
 use std::path::Path;
 
 use candle_core::{D, Device, Tensor};
-use candle_nn::{AdamW, Optimizer};
 use imost_core::{FeatureMap, ImageNode, Label, Learner, ScoreMap, TrainReport};
 use imost_learners::ImostVaeConfig;
 use imost_learners::batch::{PixelBatch, check_loss, infer_chunked};
@@ -11,6 +10,7 @@ use imost_learners::imost_vae::{LOGVAR_LIMIT, STACKS, draw_eps};
 use rand::RngCore;
 
 use crate::Result;
+use crate::adam::Adam;
 use crate::mlp::Mlp;
 
 /// The IMOST VAE learner on candle.
@@ -21,7 +21,7 @@ pub struct ImostVae {
     encoder: Mlp,
     decoder: Mlp,
     head: Mlp,
-    optimiser: AdamW,
+    optimiser: Adam,
     device: Device,
 }
 
@@ -36,7 +36,7 @@ impl ImostVae {
         let mut vars = encoder.vars();
         vars.extend(decoder.vars());
         vars.extend(head.vars());
-        let optimiser = AdamW::new(vars, crate::wvn_mlp::adam_params(config.learning_rate))?;
+        let optimiser = Adam::new(vars, config.learning_rate)?;
         Ok(Self { config, inputs, encoder, decoder, head, optimiser, device })
     }
 
@@ -138,5 +138,17 @@ impl Learner for ImostVae {
 
     fn load(&mut self, path: &Path) -> imost_core::Result<()> {
         imost_learners::weights::load_stacks(&mut [&mut self.encoder, &mut self.decoder, &mut self.head], path)
+    }
+
+    fn save_checkpoint(&self, path: &Path) -> imost_core::Result<()> {
+        crate::adam::save_checkpoint(&[&self.encoder, &self.decoder, &self.head], &self.optimiser, path)
+    }
+
+    fn load_checkpoint(&mut self, path: &Path) -> imost_core::Result<()> {
+        crate::adam::load_checkpoint(
+            &mut [&mut self.encoder, &mut self.decoder, &mut self.head],
+            &mut self.optimiser,
+            path,
+        )
     }
 }

@@ -2,6 +2,7 @@
 //! defined in `imost-learners` on candle's CPU device and registers them under
 //! `backend = "candle"`, and the `hed` feature extractor (VGG16 with HED's weights).
 
+pub mod adam;
 pub mod hed;
 pub mod imost_vae;
 pub mod mlp;

@@ -3,19 +3,14 @@
 use std::path::Path;
 
 use candle_core::{D, DType, Device, Tensor};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use imost_core::{FeatureMap, ImageNode, Label, Learner, ScoreMap, TrainReport};
 use imost_learners::batch::{PixelBatch, check_loss, infer_chunked};
-use imost_learners::{WvnMlpConfig, adam, wvn_mlp};
+use imost_learners::{WvnMlpConfig, wvn_mlp};
 use rand::RngCore;
 
 use crate::Result;
+use crate::adam::Adam;
 use crate::mlp::Mlp;
-
-/// Adam without weight decay, with the constants every backend shares.
-pub(crate) fn adam_params(learning_rate: f64) -> ParamsAdamW {
-    ParamsAdamW { lr: learning_rate, beta1: adam::BETA1, beta2: adam::BETA2, eps: adam::EPSILON, weight_decay: 0.0 }
-}
 
 /// WVN's MLP learner on candle.
 #[derive(Debug)]
@@ -23,7 +18,7 @@ pub struct WvnMlp {
     config: WvnMlpConfig,
     inputs: usize,
     mlp: Mlp,
-    optimiser: AdamW,
+    optimiser: Adam,
     device: Device,
 }
 
@@ -32,7 +27,7 @@ impl WvnMlp {
     pub fn new(config: WvnMlpConfig, inputs: usize, seed: u64) -> Result<Self> {
         let device = Device::Cpu;
         let mlp = Mlp::new(wvn_mlp::STACK, &config.initial_weights(inputs, seed), &device)?;
-        let optimiser = AdamW::new(mlp.vars(), adam_params(config.learning_rate))?;
+        let optimiser = Adam::new(mlp.vars(), config.learning_rate)?;
         Ok(Self { config, inputs, mlp, optimiser, device })
     }
 
@@ -105,5 +100,13 @@ impl Learner for WvnMlp {
 
     fn load(&mut self, path: &Path) -> imost_core::Result<()> {
         imost_learners::weights::load_stacks(&mut [&mut self.mlp], path)
+    }
+
+    fn save_checkpoint(&self, path: &Path) -> imost_core::Result<()> {
+        crate::adam::save_checkpoint(&[&self.mlp], &self.optimiser, path)
+    }
+
+    fn load_checkpoint(&mut self, path: &Path) -> imost_core::Result<()> {
+        crate::adam::load_checkpoint(&mut [&mut self.mlp], &mut self.optimiser, path)
     }
 }

@@ -199,6 +199,9 @@ pub struct PipelineConfig {
     pub online: OnlineConfig,
     #[serde(default)]
     pub eval: EvalConfig,
+    /// Where it was read from, for errors found when building (not a key).
+    #[serde(skip)]
+    pub origin: Option<String>,
 }
 
 fn default_name() -> String {
@@ -211,7 +214,7 @@ impl PipelineConfig {
         let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
             ConfigError::invalid("", e.to_string().trim_end().to_owned()).from_origin(origin)
         })?;
-        let config: Self = serde_path_to_error::deserialize(toml::Value::Table(table.clone())).map_err(|e| {
+        let mut config: Self = serde_path_to_error::deserialize(toml::Value::Table(table.clone())).map_err(|e| {
             let key = e.path().to_string();
             let key = if key == "." { String::new() } else { key };
             // typetag buffers a plugin's table, so an error inside it is reported at the
@@ -230,6 +233,7 @@ impl PipelineConfig {
             ConfigError::invalid(key, message).from_origin(origin)
         })?;
         config.online.validate().map_err(|e| e.in_table("online").from_origin(origin))?;
+        config.origin = Some(origin.to_owned());
         Ok(config)
     }
 
@@ -241,6 +245,13 @@ impl PipelineConfig {
 
     /// Builds every component, validating its parameters; errors name `table.key`.
     pub fn build(&self) -> Result<Components, ConfigError> {
+        self.build_components().map_err(|e| match &self.origin {
+            Some(origin) if e.origin.is_none() => e.from_origin(origin.clone()),
+            _ => e,
+        })
+    }
+
+    fn build_components(&self) -> Result<Components, ConfigError> {
         let mut ctx = BuildContext { seed: self.seed, feature_channels: 0 };
         let extractor = self.extractor.build(&ctx).map_err(|e| e.in_table("extractor"))?;
         ctx.feature_channels = extractor.channels();

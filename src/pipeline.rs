@@ -287,14 +287,16 @@ fn stream(
     let mut learning = Learning::new(config, options)?;
     let (mut stages, mut stage_ends, mut stage_rows) = (Vec::new(), Vec::new(), Vec::new());
     let (mut start, mut seconds_before) = (0, 0.0);
-    if options.resume {
-        if let Some((state, annotation)) = checkpoint::load(&options.out, &identity, memory.as_mut(), learner.as_mut())?
-        {
-            start = state.position;
-            seconds_before = state.seconds;
-            learning.restore(&state, annotation)?;
-            (stages, stage_ends, stage_rows) = (state.stages, state.stage_ends, state.stage_rows);
-        }
+    let restored = if options.resume {
+        checkpoint::load(&options.out, &identity, memory.as_mut(), learner.as_mut())?
+    } else {
+        None
+    };
+    if let Some((state, annotation)) = restored {
+        start = state.position;
+        seconds_before = state.seconds;
+        learning.restore(&state, annotation)?;
+        (stages, stage_ends, stage_rows) = (state.stages, state.stage_ends, state.stage_rows);
     }
     std::thread::scope(|scope| {
         let (sender, prepared) = mpsc::sync_channel(PREPARE_AHEAD);

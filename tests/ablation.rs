@@ -33,7 +33,7 @@ fn setup(dir: &Path) -> PathBuf {
 }
 
 fn options(out: &Path, jobs: usize) -> AblationOptions {
-    AblationOptions { out: out.to_owned(), jobs, full: false, quiet: true, checkpoint_every: None, resume: false }
+    AblationOptions { out: out.to_owned(), jobs, full: false, quiet: true }
 }
 
 /// A run's numbers without its timing.

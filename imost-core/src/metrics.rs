@@ -72,7 +72,7 @@ impl MetricsAccumulator {
 
     /// Reads what [`Self::to_bytes`] wrote; `None` if the length or a flag is wrong.
     pub fn from_bytes(bytes: &[u8]) -> Option<Self> {
-        if bytes.len() % 5 != 0 {
+        if !bytes.len().is_multiple_of(5) {
             return None;
         }
         let pixels = bytes

@@ -24,13 +24,11 @@ fn demosaic(width: usize, height: usize, pattern: [usize; 4], sample: impl Fn(us
             }
             let own = colour(x, y);
             let mut rgb = [0u8; 3];
-            for c in 0..3 {
-                rgb[c] = if c == own {
+            for (c, value) in rgb.iter_mut().enumerate() {
+                *value = if c == own {
                     sample(x, y)
-                } else if counts[c] > 0 {
-                    ((sums[c] + counts[c] / 2) / counts[c]) as u8
                 } else {
-                    0
+                    (sums[c] + counts[c] / 2).checked_div(counts[c]).unwrap_or(0) as u8
                 };
             }
             out.put_pixel(x as u32, y as u32, image::Rgb(rgb));

@@ -171,7 +171,7 @@ impl WireWriter {
 
     fn align(&mut self, size: usize) {
         if self.encoding == Encoding::Cdr {
-            while (self.bytes.len() - 4) % size != 0 {
+            while !(self.bytes.len() - 4).is_multiple_of(size) {
                 self.bytes.push(0);
             }
         }

@@ -3,6 +3,8 @@
 //! /tf_static; calibration from CameraInfo; raw and PNG-compressed images; the counts of
 //! dropped images; downsampling by distance.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::collections::BTreeMap;
 use std::path::Path;
 

@@ -2,6 +2,8 @@
 //! fisheye images, a road bag with bgr8 stereo images and a calibration YAML). They
 //! need that folder; each test fails saying so when it is missing.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::path::{Path, PathBuf};
 
 use imost_core::walk::Walk;

@@ -145,6 +145,14 @@ pub fn load(expected: &[NamedTensor], path: &Path) -> imost_core::Result<Vec<Nam
         .collect()
 }
 
+/// The string metadata of a file [`save_with_metadata`] wrote.
+pub fn read_metadata(path: &Path) -> imost_core::Result<HashMap<String, String>> {
+    let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_owned(), source })?;
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
+        .map_err(|e| write_error(path, format!("not a safetensors file: {e}")))?;
+    Ok(header.metadata().clone().unwrap_or_default())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -167,12 +175,4 @@ mod tests {
         std::fs::write(&path, b"garbage").unwrap();
         assert!(load(&tensors, &path).unwrap_err().to_string().contains("not a safetensors"));
     }
-}
-
-/// The string metadata of a file [`save_with_metadata`] wrote.
-pub fn read_metadata(path: &Path) -> imost_core::Result<HashMap<String, String>> {
-    let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_owned(), source })?;
-    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
-        .map_err(|e| write_error(path, format!("not a safetensors file: {e}")))?;
-    Ok(header.metadata().clone().unwrap_or_default())
 }

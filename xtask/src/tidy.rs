@@ -42,7 +42,9 @@ fn file_rules(root: &Path) -> anyhow::Result<Vec<String>> {
     }
     for manifest in &manifests {
         let text = std::fs::read_to_string(manifest).with_context(|| format!("cannot read {}", manifest.display()))?;
-        if text.contains("[package]") && !text.contains("[lints]\nworkspace = true") {
+        // A manifest that is its own workspace (fuzz/) cannot inherit the workspace's lints.
+        let own_workspace = text.contains("\n[workspace]");
+        if text.contains("[package]") && !own_workspace && !text.contains("[lints]\nworkspace = true") {
             problems.push(format!("{}: must set `[lints] workspace = true`", relative(root, manifest)));
         }
     }

@@ -70,6 +70,10 @@ fn the_accuracy_matrix_can_be_turned_off() {
 fn every_shipped_config_parses_and_builds() {
     for entry in std::fs::read_dir(repo_file("configs")).unwrap() {
         let path = entry.unwrap().path();
+        // configs/import/ holds import TOMLs, read by the import tests.
+        if path.is_dir() {
+            continue;
+        }
         let config = PipelineConfig::from_file(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         let text = std::fs::read_to_string(&path).unwrap();
         match config.build() {

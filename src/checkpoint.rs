@@ -109,13 +109,18 @@ pub fn save(
     fs::create_dir_all(&partial).map_err(|e| Error::io(&partial, e))?;
     memory.save(&partial.join("memory.json"))?;
     learner.save_checkpoint(&partial.join("learner.safetensors"))?;
-    write_synced(&partial.join("annotation.bin"), &annotation.to_bytes())?;
+    let annotation_path = partial.join("annotation.bin");
+    fs::write(&annotation_path, annotation.to_bytes()).map_err(|e| Error::io(&annotation_path, e))?;
     let mut files = Vec::new();
     for name in ["memory.json", "learner.safetensors", "annotation.bin"] {
         let path = partial.join(name);
-        let bytes = read(&path)?;
-        // memory.save and learner.save_checkpoint do not fsync; do it here.
-        fs::File::open(&path).and_then(|f| f.sync_all()).map_err(|e| Error::io(&path, e))?;
+        // None of the three writers fsyncs; it is done here, on the handle
+        // the hash is read through.
+        let mut bytes = Vec::new();
+        let mut file = fs::File::open(&path).map_err(|e| Error::io(&path, e))?;
+        file.sync_all()
+            .and_then(|()| std::io::Read::read_to_end(&mut file, &mut bytes))
+            .map_err(|e| Error::io(&path, e))?;
         files.push((name.to_owned(), sha256(&bytes)));
     }
     let manifest = Manifest {

@@ -278,26 +278,26 @@ fn stream(
         .thread_name(|_| "imost-learn".to_owned())
         .build()
         .map_err(|e| Error::InvalidInput(format!("cannot start the learner's thread: {e}")))?;
-    // Feature extraction and annotation of the next frames run on their own thread,
-    // beside the learner's steps on this one (paper Fig. 2's stages as a pipeline).
     let identity = checkpoint::Identity::of(
         &serde_json::to_string(config).map_err(|e| Error::InvalidInput(format!("cannot encode the config: {e}")))?,
         walk,
     )?;
-    let mut learning = Learning::new(config, options)?;
-    let (mut stages, mut stage_ends, mut stage_rows) = (Vec::new(), Vec::new(), Vec::new());
-    let (mut start, mut seconds_before) = (0, 0.0);
     let restored = if options.resume {
         checkpoint::load(&options.out, &identity, memory.as_mut(), learner.as_mut())?
     } else {
         None
     };
+    let mut learning = Learning::new(config, options, restored.as_ref().map_or(0, |(state, _)| state.events_bytes))?;
+    let (mut stages, mut stage_ends, mut stage_rows) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut start, mut seconds_before) = (0, 0.0);
     if let Some((state, annotation)) = restored {
         start = state.position;
         seconds_before = state.seconds;
-        learning.restore(&state, annotation)?;
+        learning.restore(&state, annotation);
         (stages, stage_ends, stage_rows) = (state.stages, state.stage_ends, state.stage_rows);
     }
+    // Feature extraction and annotation of the next frames run on their own thread,
+    // beside the learner's steps on this one (paper Fig. 2's stages as a pipeline).
     std::thread::scope(|scope| {
         let (sender, prepared) = mpsc::sync_channel(PREPARE_AHEAD);
         let preparer = &preparer;
@@ -386,18 +386,18 @@ struct Learning<'c> {
 }
 
 impl<'c> Learning<'c> {
-    fn new(config: &'c PipelineConfig, options: &RunOptions) -> Result<Self> {
+    /// A fresh learner side whose `events.jsonl` keeps its first `events_bytes` (those
+    /// of the checkpoint it resumes from; 0 for a fresh start, or a resume without one).
+    fn new(config: &'c PipelineConfig, options: &RunOptions, events_bytes: u64) -> Result<Self> {
         let events_path = options.out.join("events.jsonl");
-        // Not truncated here: a resumed run cuts it back to its checkpoint's length.
-        let file = fs::OpenOptions::new()
+        let mut file = fs::OpenOptions::new()
             .create(true)
             .write(true)
             .truncate(false)
             .open(&events_path)
             .map_err(|e| Error::io(&events_path, e))?;
-        if !options.resume {
-            file.set_len(0).map_err(|e| Error::io(&events_path, e))?;
-        }
+        file.set_len(events_bytes).map_err(|e| Error::io(&events_path, e))?;
+        std::io::Seek::seek(&mut file, std::io::SeekFrom::End(0)).map_err(|e| Error::io(&events_path, e))?;
         let events = std::io::BufWriter::new(file);
         Ok(Self {
             online: &config.online,
@@ -501,12 +501,8 @@ impl<'c> Learning<'c> {
         })
     }
 
-    /// Takes up a checkpoint's state, cutting `events.jsonl` back to its length then.
-    fn restore(&mut self, state: &StreamState, annotation: MetricsAccumulator) -> Result<()> {
-        self.events.flush().map_err(|e| Error::io(&self.events_path, e))?;
-        let file = self.events.get_mut();
-        file.set_len(state.events_bytes).map_err(|e| Error::io(&self.events_path, e))?;
-        std::io::Seek::seek(file, std::io::SeekFrom::End(0)).map_err(|e| Error::io(&self.events_path, e))?;
+    /// Takes up a checkpoint's counters, RNG states and annotation pixels.
+    fn restore(&mut self, state: &StreamState, annotation: MetricsAccumulator) {
         self.without_supervision = state.without_supervision;
         self.offered = state.offered;
         self.steps = state.steps;
@@ -517,7 +513,6 @@ impl<'c> Learning<'c> {
         self.sample_rng = state.sample_rng.clone();
         self.step_rng = state.step_rng.clone();
         self.annotation = annotation;
-        Ok(())
     }
 
     fn finish(mut self, train_frames: usize, seconds: f64) -> Result<StreamReport> {

@@ -158,33 +158,6 @@ pub fn import(recording: &Path, out: &Path, spec: &ImportSpec) -> Result<ImportR
     gathered.tree.sort();
     gathered.track.sort();
     let first_pose_ns = gathered.track.range().map_or(0, |r| r.0);
-    let poses = match (&spec.pose_topic, &spec.poses_file) {
-        (Some(topic), _) => {
-            if gathered.track.is_empty() {
-                return Err(topic_error("pose", topic));
-            }
-            PoseSource::Track(gathered.track.clone())
-        }
-        (None, Some(file)) => {
-            gathered.track = spec::read_tum(&spec.resolve(file))?;
-            PoseSource::Track(gathered.track.clone())
-        }
-        (None, None) => PoseSource::Tf {
-            tree: gathered.tree.clone(),
-            world: spec.world_frame.clone().unwrap_or_default(),
-            base: spec.base_frame.clone().unwrap_or_default(),
-        },
-    };
-    let calibration = match (&spec.camera_info_topic, &spec.calibration_file, &spec.intrinsics) {
-        (Some(topic), ..) => {
-            let info = gathered.camera_info.ok_or_else(|| topic_error("camera info", topic))?;
-            Calibration::from_camera_info(&info)
-                .map_err(|m| Error::parse(recording, None, Some(topic), format!("bad CameraInfo: {m}")))?
-        }
-        (None, Some(file), _) => Calibration::from_yaml_file(&spec.resolve(file))?,
-        (None, None, Some(values)) => values.calibration().map_err(|m| spec.error("intrinsics", m))?,
-        (None, None, None) => return Err(spec.error("intrinsics", spec::NO_CALIBRATION)),
-    };
     let base_from_camera = match (&spec.base_from_camera, &spec.camera_frame) {
         (Some(pose), _) => pose.to_pose().map_err(|m| spec.error("base_from_camera", m))?,
         (None, Some(camera)) => {
@@ -196,6 +169,30 @@ pub fn import(recording: &Path, out: &Path, spec: &ImportSpec) -> Result<ImportR
                 .ok_or_else(|| spec.error("camera_frame", format!("no tf from `{base}` to `{camera}` at the start")))?
         }
         (None, None) => return Err(spec.error("base_from_camera", spec::NO_MOUNTING)),
+    };
+    let calibration = match (&spec.camera_info_topic, &spec.calibration_file, &spec.intrinsics) {
+        (Some(topic), ..) => {
+            let info = gathered.camera_info.ok_or_else(|| topic_error("camera info", topic))?;
+            Calibration::from_camera_info(&info)
+                .map_err(|m| Error::parse(recording, None, Some(topic), format!("bad CameraInfo: {m}")))?
+        }
+        (None, Some(file), _) => Calibration::from_yaml_file(&spec.resolve(file))?,
+        (None, None, Some(values)) => values.calibration().map_err(|m| spec.error("intrinsics", m))?,
+        (None, None, None) => return Err(spec.error("intrinsics", spec::NO_CALIBRATION)),
+    };
+    let poses = match (&spec.pose_topic, &spec.poses_file) {
+        (Some(topic), _) => {
+            if gathered.track.is_empty() {
+                return Err(topic_error("pose", topic));
+            }
+            PoseSource::Track(gathered.track)
+        }
+        (None, Some(file)) => PoseSource::Track(spec::read_tum(&spec.resolve(file))?),
+        (None, None) => PoseSource::Tf {
+            tree: gathered.tree,
+            world: spec.world_frame.clone().unwrap_or_default(),
+            base: spec.base_frame.clone().unwrap_or_default(),
+        },
     };
     let (width, height) = spec.output_size(&calibration);
     let output_camera = calibration.pinhole().resized(width, height);

@@ -23,6 +23,7 @@ pub use imost_import as import;
 pub use imost_learners as learners;
 pub use imost_memories as memories;
 pub use imost_memory_reservoir as memory_reservoir;
+pub use imost_native as native;
 #[cfg(feature = "ort")]
 pub use imost_ort as ort;
 pub use imost_sim as sim;

@@ -7,7 +7,6 @@
 //! the test frames of every scene are also scored after the last train frame of each
 //! scene (the paper's scene-by-scene protocol), which gives the accuracy matrix.
 
-use std::borrow::Cow;
 use std::fs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -21,7 +20,8 @@ use imost_core::metrics::{BinaryMetrics, ContinualMetrics, MetricsAccumulator};
 use imost_core::node::{NodeStats, PixelSamples};
 use imost_core::walk::{Frame, Walk};
 use imost_core::{
-    Annotator, Error, FeatureExtractor, FeatureMap, ImageNode, Label, Learner, Mask, Memory, Pose, Result, ScoreMap,
+    Annotator, Error, FeatureExtractor, FeatureMap, ImageNode, Label, Learner, Mask, Memory, Pose, RefineGuide,
+    Refiner, Result, ScoreMap,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -104,7 +104,17 @@ struct TestFrame<'w> {
     /// Index into `TestSet::scenes`.
     column: usize,
     truth: Mask,
-    features: Option<FeatureMap>,
+    /// Features and the refiner's guide, kept for the repeated scoring (within the cache budget).
+    cached: Option<(FeatureMap, Option<RefineGuide>)>,
+}
+
+/// What turns a test image into its prediction: the extractor, the learner as it is now,
+/// and the optional refiner.
+#[derive(Clone, Copy)]
+struct Predictor<'a> {
+    extractor: &'a dyn FeatureExtractor,
+    learner: &'a dyn Learner,
+    refiner: Option<&'a dyn Refiner>,
 }
 
 impl<'w> TestSet<'w> {
@@ -118,10 +128,16 @@ impl<'w> TestSet<'w> {
             let Some(truth) = walk.load_mask(frame)? else {
                 continue;
             };
-            let features = components.extractor.extract(&walk.load_image(frame)?)?;
+            let image = walk.load_image(frame)?;
+            let features = components.extractor.extract(&image)?;
             cached_bytes += std::mem::size_of_val(features.data());
-            let features = (cached_bytes <= FEATURE_CACHE_BYTES).then_some(features);
-            frames.push(TestFrame { frame, column: 0, truth, features });
+            let cached = if cached_bytes <= FEATURE_CACHE_BYTES {
+                let guide = components.refiner.as_ref().map(|r| r.guide(&image, &features)).transpose()?;
+                Some((features, guide))
+            } else {
+                None
+            };
+            frames.push(TestFrame { frame, column: 0, truth, cached });
         }
         bar.finish_and_clear();
         // Columns in the walk's scene order, whatever order the test frames come in.
@@ -133,31 +149,32 @@ impl<'w> TestSet<'w> {
         Ok(Self { scenes, frames })
     }
 
-    /// The current learner's prediction on `test`, from cached or freshly extracted features.
-    fn predict(
-        &self,
-        walk: &Walk,
-        extractor: &dyn FeatureExtractor,
-        learner: &dyn Learner,
-        test: &TestFrame,
-    ) -> Result<ScoreMap> {
-        let features = match &test.features {
-            Some(features) => Cow::Borrowed(features),
-            None => Cow::Owned(extractor.extract(&walk.load_image(test.frame)?)?),
+    /// The current learner's (refined) prediction on `test`, from cached or freshly
+    /// extracted features.
+    fn predict(&self, walk: &Walk, predictor: Predictor, test: &TestFrame) -> Result<ScoreMap> {
+        let fresh;
+        let (features, guide) = match &test.cached {
+            Some((features, guide)) => (features, guide.as_ref()),
+            None => {
+                let image = walk.load_image(test.frame)?;
+                let features = predictor.extractor.extract(&image)?;
+                let guide = predictor.refiner.map(|r| r.guide(&image, &features)).transpose()?;
+                fresh = (features, guide);
+                (&fresh.0, fresh.1.as_ref())
+            }
         };
-        learner.predict(&features)
+        let scores = predictor.learner.predict(features)?;
+        match (predictor.refiner, guide) {
+            (Some(refiner), Some(guide)) => refiner.refine(guide, &scores),
+            _ => Ok(scores),
+        }
     }
 
     /// One accumulator per scene (column) of the current learner's predictions.
-    fn score(
-        &self,
-        walk: &Walk,
-        extractor: &dyn FeatureExtractor,
-        learner: &dyn Learner,
-    ) -> Result<Vec<MetricsAccumulator>> {
+    fn score(&self, walk: &Walk, predictor: Predictor) -> Result<Vec<MetricsAccumulator>> {
         let mut columns = vec![MetricsAccumulator::new(); self.scenes.len()];
         for test in &self.frames {
-            let prediction = self.predict(walk, extractor, learner, test)?;
+            let prediction = self.predict(walk, predictor, test)?;
             columns[test.column].push(prediction.values(), test.truth.labels())?;
         }
         Ok(columns)
@@ -190,6 +207,14 @@ fn progress_bar(len: usize, message: &'static str, quiet: bool) -> ProgressBar {
 /// Train frames prepared ahead of the learner: enough to hide an uneven frame, few
 /// enough that their feature maps stay small beside the memory.
 const PREPARE_AHEAD: usize = 2;
+
+fn predictor(components: &Components) -> Predictor<'_> {
+    Predictor {
+        extractor: &*components.extractor,
+        learner: &*components.learner,
+        refiner: components.refiner.as_deref(),
+    }
+}
 
 /// One train frame's features and mask, made on the preparing thread. Nothing in it
 /// depends on the learner, so preparing ahead changes no number.
@@ -270,6 +295,7 @@ fn stream(
         extractor: &*components.extractor,
         annotator: &*components.annotator,
     };
+    let refiner = components.refiner.as_deref();
     let (memory, learner) = (&mut components.memory, &mut components.learner);
     // The learner's small matrices gain nothing from threads, and in the shared rayon
     // pool its GEMMs would queue behind the extractor's jobs: it gets a pool of its own.
@@ -326,7 +352,7 @@ fn stream(
             if continual && stage_end[i] && i + 1 < train.len() {
                 let scoring = Instant::now();
                 let row: Vec<BinaryMetrics> = test_set
-                    .score(walk, preparer.extractor, learner.as_ref())?
+                    .score(walk, Predictor { extractor: preparer.extractor, learner: learner.as_ref(), refiner })?
                     .iter()
                     .map(MetricsAccumulator::finish)
                     .collect();
@@ -548,7 +574,7 @@ fn evaluate(
     let bar = progress_bar(test_set.frames.len(), "evaluate", options.quiet);
     for test in &test_set.frames {
         bar.inc(1);
-        let prediction = test_set.predict(walk, &*components.extractor, &*components.learner, test)?;
+        let prediction = test_set.predict(walk, predictor(components), test)?;
         let (count, acc) = &mut columns[test.column];
         acc.push(prediction.values(), test.truth.labels())?;
         if *count < config.eval.overlays_per_scene {

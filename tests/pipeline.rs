@@ -51,6 +51,30 @@ fn same_config_and_walk_give_identical_numbers() {
 }
 
 #[test]
+fn the_refiner_changes_the_prediction_and_nothing_the_learner_sees() {
+    let dir = tempfile::tempdir().unwrap();
+    let walk = Walk::open(&tiny_walk(dir.path())).unwrap();
+    let mut config = load("configs/wvn-fifo.toml");
+    let run_as = |config: &PipelineConfig, name: &str| {
+        let options = RunOptions { out: dir.path().join(name), quiet: true, checkpoint_every: None, resume: false };
+        run(config, &walk, &options).unwrap().without_timing()
+    };
+    config.refiner = None;
+    let raw = run_as(&config, "raw");
+    config.refiner =
+        PipelineConfig::from_toml(&minimal_with("[refiner]\nkind = \"segment_mean\"\n"), "r.toml").unwrap().refiner;
+    let refined = run_as(&config, "refined");
+    assert_eq!(raw.stream, refined.stream);
+    assert_eq!(raw.memory, refined.memory);
+    assert_eq!(
+        std::fs::read(dir.path().join("raw/learner.safetensors")).unwrap(),
+        std::fs::read(dir.path().join("refined/learner.safetensors")).unwrap(),
+        "the refiner is not part of training"
+    );
+    assert_ne!(raw.overall, refined.overall, "the refined prediction is scored");
+}
+
+#[test]
 fn the_accuracy_matrix_can_be_turned_off() {
     let dir = tempfile::tempdir().unwrap();
     let walk = Walk::open(&tiny_walk(dir.path())).unwrap();
@@ -113,6 +137,7 @@ fn registry_lists_every_plugin_and_agrees_with_typetag() {
             (Family::Memory, "wvn_unbounded"),
             (Family::Learner, "imost_vae"),
             (Family::Learner, "wvn_mlp"),
+            (Family::Refiner, "segment_mean"),
         ]
     );
     // Every listed kind deserialises with its defaults and builds: the inventory list and
@@ -160,6 +185,33 @@ fn registry_lists_every_plugin_and_agrees_with_typetag() {
             }
         }
     }
+}
+
+/// A variant with the embedded components and `extra` appended.
+fn minimal_with(extra: &str) -> String {
+    format!(
+        "[extractor]\nkind = \"lab_texture\"\n[annotator]\nkind = \"felzenszwalb_prompt\"\n\
+         [memory]\nkind = \"idm\"\n[learner]\nkind = \"imost_vae\"\n{extra}"
+    )
+}
+
+#[test]
+fn every_refiner_builds_and_a_bad_one_names_its_key() {
+    for refiner in kinds(Family::Refiner) {
+        let config = PipelineConfig::from_toml(&minimal_with(&format!("[refiner]\nkind = \"{refiner}\"\n")), "r.toml");
+        assert!(config.unwrap().build().unwrap().refiner.is_some(), "{refiner}");
+    }
+    assert!(PipelineConfig::from_toml(&minimal_with(""), "r.toml").unwrap().build().unwrap().refiner.is_none());
+    let error = |extra: &str| {
+        PipelineConfig::from_toml(&minimal_with(extra), "r.toml")
+            .and_then(|c| c.build().map(|_| ()))
+            .unwrap_err()
+            .to_string()
+    };
+    let unknown = error("[refiner]\nkind = \"segment_maen\"\n");
+    assert!(unknown.contains("unknown refiner kind `segment_maen`; registered kinds: segment_mean"), "{unknown}");
+    let bad = error("[refiner]\nkind = \"segment_mean\"\nscales = [1.0, 0.0]\n");
+    assert!(bad.contains("r.toml") && bad.contains("`refiner.scales[1]`: must be positive"), "{bad}");
 }
 
 #[test]

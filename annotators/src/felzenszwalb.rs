@@ -5,6 +5,8 @@
 //! components are merged into a neighbour afterwards. The sorted edge list is shared,
 //! so several scales cost one sort.
 
+use imost_core::{Error, FeatureMap, Result, RgbImage};
+
 /// Union-find with component sizes and internal differences.
 struct Forest {
     parent: Vec<u32>,
@@ -104,6 +106,49 @@ pub fn segment(n: usize, edges: &[(f32, u32, u32)], scale: f32, min_size: usize)
         *label = label_of_root[root];
     }
     (labels, count as usize)
+}
+
+/// The sorted 8-neighbour edges of `image` over CIELAB (in units of 100, blurred by
+/// `colour_sigma` pixels when positive) and, with `feature_weight` > 0, the dense
+/// features beside it, each channel weighted by `feature_weight`/√C so the features
+/// weigh `feature_weight` in all.
+pub fn colour_feature_edges(
+    image: &RgbImage,
+    features: &FeatureMap,
+    colour_sigma: f32,
+    feature_weight: f32,
+) -> Result<Vec<(f32, u32, u32)>> {
+    let (w, h) = (image.width() as usize, image.height() as usize);
+    if (features.width(), features.height()) != (w, h) {
+        return Err(Error::shape(
+            "feature map",
+            format!("{w}×{h} (the image)"),
+            format!("{}×{}", features.width(), features.height()),
+        ));
+    }
+    features.check_finite()?;
+    let lab = imost_extractors::lab::rgb_to_lab(image);
+    let planes: Vec<Vec<f32>> = lab
+        .iter()
+        .map(|plane| {
+            let scaled: Vec<f32> = plane.iter().map(|v| v / 100.0).collect();
+            if colour_sigma > 0.0 { imost_extractors::blur::gaussian(&scaled, w, h, colour_sigma) } else { scaled }
+        })
+        .collect();
+    let feature_channels = if feature_weight > 0.0 { features.channels() } else { 0 };
+    let channels = 3 + feature_channels;
+    let feature_scale = feature_weight / (feature_channels.max(1) as f32).sqrt();
+    let mut values = vec![0.0f32; w * h * channels];
+    for pixel in 0..w * h {
+        let row = &mut values[pixel * channels..(pixel + 1) * channels];
+        for (c, plane) in planes.iter().enumerate() {
+            row[c] = plane[pixel];
+        }
+        for c in 0..feature_channels {
+            row[3 + c] = features.channel(c)[pixel] * feature_scale;
+        }
+    }
+    Ok(sorted_edges(&PixelFeatures { width: w, height: h, channels, values: &values }))
 }
 
 #[cfg(test)]

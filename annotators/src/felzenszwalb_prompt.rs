@@ -7,9 +7,9 @@
 
 use imost_core::config::{AnnotatorConfig, BuildContext};
 use imost_core::error::require_at_least;
-use imost_core::{Annotator, ConfigError, Error, FeatureMap, FootprintPrompts, Label, Mask, Result, RgbImage};
+use imost_core::{Annotator, ConfigError, FeatureMap, FootprintPrompts, Label, Mask, Result, RgbImage};
 
-use crate::felzenszwalb::{PixelFeatures, segment, sorted_edges};
+use crate::felzenszwalb::{colour_feature_edges, segment};
 use crate::prompt::{Candidates, Outside, has_positive, prompt_points, select};
 
 /// `kind = "felzenszwalb_prompt"`.
@@ -94,41 +94,7 @@ impl FelzenszwalbPrompt {
     /// Candidate masks of one image: every segment of every scale.
     pub fn candidates(&self, image: &RgbImage, features: &FeatureMap) -> Result<Candidates> {
         let (w, h) = (image.width() as usize, image.height() as usize);
-        if (features.width(), features.height()) != (w, h) {
-            return Err(Error::shape(
-                "feature map",
-                format!("{w}×{h} (the image)"),
-                format!("{}×{}", features.width(), features.height()),
-            ));
-        }
-        features.check_finite()?;
-        let lab = imost_extractors::lab::rgb_to_lab(image);
-        let planes: Vec<Vec<f32>> = lab
-            .iter()
-            .map(|plane| {
-                let scaled: Vec<f32> = plane.iter().map(|v| v / 100.0).collect();
-                if self.config.colour_sigma > 0.0 {
-                    imost_extractors::blur::gaussian(&scaled, w, h, self.config.colour_sigma)
-                } else {
-                    scaled
-                }
-            })
-            .collect();
-        let feature_channels = if self.config.feature_weight > 0.0 { features.channels() } else { 0 };
-        let channels = 3 + feature_channels;
-        // Each feature channel gets weight/√C so the features weigh `feature_weight` in all.
-        let feature_scale = self.config.feature_weight / (feature_channels.max(1) as f32).sqrt();
-        let mut values = vec![0.0f32; w * h * channels];
-        for pixel in 0..w * h {
-            let row = &mut values[pixel * channels..(pixel + 1) * channels];
-            for (c, plane) in planes.iter().enumerate() {
-                row[c] = plane[pixel];
-            }
-            for c in 0..feature_channels {
-                row[3 + c] = features.channel(c)[pixel] * feature_scale;
-            }
-        }
-        let edges = sorted_edges(&PixelFeatures { width: w, height: h, channels, values: &values });
+        let edges = colour_feature_edges(image, features, self.config.colour_sigma, self.config.feature_weight)?;
         let min_size = ((w * h) as f64 * self.config.min_segment_fraction).round() as usize;
         let mut candidates = Candidates::new(w, h);
         for &scale in &self.config.scales {

@@ -13,6 +13,7 @@ use crate::error::{ConfigError, Error, Result};
 use crate::extractor::FeatureExtractor;
 use crate::learner::Learner;
 use crate::memory::Memory;
+use crate::refiner::Refiner;
 
 /// What a component may need to know when it is built.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -51,6 +52,13 @@ pub trait LearnerConfig: fmt::Debug + Send + Sync {
     fn build(&self, ctx: &BuildContext) -> Result<Box<dyn Learner>, ConfigError>;
 }
 
+/// Config of a [`Refiner`]: the optional `[refiner]` table.
+#[typetag::serde(tag = "kind")]
+pub trait RefinerConfig: fmt::Debug + Send + Sync {
+    /// Validates the parameters and builds the refiner.
+    fn build(&self, ctx: &BuildContext) -> Result<Box<dyn Refiner>, ConfigError>;
+}
+
 /// The component families, in pipeline order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum Family {
@@ -58,11 +66,13 @@ pub enum Family {
     Annotator,
     Memory,
     Learner,
+    Refiner,
 }
 
 impl Family {
     /// Every family, in pipeline order.
-    pub const ALL: [Family; 4] = [Family::Extractor, Family::Annotator, Family::Memory, Family::Learner];
+    pub const ALL: [Family; 5] =
+        [Family::Extractor, Family::Annotator, Family::Memory, Family::Learner, Family::Refiner];
 
     /// The TOML table that configures this family.
     pub fn table(self) -> &'static str {
@@ -71,6 +81,7 @@ impl Family {
             Family::Annotator => "annotator",
             Family::Memory => "memory",
             Family::Learner => "learner",
+            Family::Refiner => "refiner",
         }
     }
 
@@ -81,6 +92,7 @@ impl Family {
             Family::Annotator => "Annotator",
             Family::Memory => "Memory",
             Family::Learner => "Learner",
+            Family::Refiner => "Refiner",
         }
     }
 }
@@ -195,6 +207,9 @@ pub struct PipelineConfig {
     pub annotator: Box<dyn AnnotatorConfig>,
     pub memory: Box<dyn MemoryConfig>,
     pub learner: Box<dyn LearnerConfig>,
+    /// The optional prediction refinement; none leaves the learner's prediction as it is.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub refiner: Option<Box<dyn RefinerConfig>>,
     #[serde(default)]
     pub online: OnlineConfig,
     #[serde(default)]
@@ -259,6 +274,10 @@ impl PipelineConfig {
             annotator: self.annotator.build(&ctx).map_err(|e| e.in_table("annotator"))?,
             memory: self.memory.build(&ctx).map_err(|e| e.in_table("memory"))?,
             learner: self.learner.build(&ctx).map_err(|e| e.in_table("learner"))?,
+            refiner: match &self.refiner {
+                Some(refiner) => Some(refiner.build(&ctx).map_err(|e| e.in_table("refiner"))?),
+                None => None,
+            },
             extractor,
         })
     }
@@ -302,6 +321,7 @@ pub struct Components {
     pub annotator: Box<dyn Annotator>,
     pub memory: Box<dyn Memory>,
     pub learner: Box<dyn Learner>,
+    pub refiner: Option<Box<dyn Refiner>>,
 }
 
 impl fmt::Debug for Components {

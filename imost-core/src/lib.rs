@@ -1,4 +1,4 @@
-//! The contracts of imost: the four component traits, the types they exchange, the
+//! The contracts of imost: the component traits, the types they exchange, the
 //! geometry of footprint supervision, the metrics, the walk format and the config registry.
 //!
 //! This crate depends on no inference backend; `backends/*` depend on it, never the
@@ -18,6 +18,7 @@ pub mod memory;
 pub mod metrics;
 pub mod model;
 pub mod node;
+pub mod refiner;
 pub mod walk;
 
 pub use annotator::Annotator;
@@ -33,6 +34,7 @@ pub use learner::{Learner, TrainReport};
 pub use mask::{Label, Mask, ScoreMap};
 pub use memory::{ClusterSummary, Memory, MemoryEvent};
 pub use node::{ImageNode, NodeId, NodeStats, PixelSamples};
+pub use refiner::{RefineGuide, Refiner};
 
 /// Re-exports used by the registration macros, so plugin crates need no direct
 /// `inventory` dependency.

@@ -19,7 +19,7 @@ use crate::{BackendName, LearnerSpec};
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ImostVaeConfig {
-    /// Inference backend: "candle" (default), "burn" or "tch".
+    /// Inference backend: "native" (default), "candle", "burn" or "tch".
     pub backend: BackendName,
     /// Hidden width of encoder and decoder. Default 64: above the 19–90 feature channels
     /// of the embedded and STEGO features, small enough for a 5 ms step.
@@ -52,7 +52,7 @@ pub struct ImostVaeConfig {
 impl Default for ImostVaeConfig {
     fn default() -> Self {
         Self {
-            backend: BackendName::Candle,
+            backend: BackendName::Native,
             hidden: 64,
             latent: 16,
             head_hidden: 32,

@@ -2,7 +2,7 @@
 //! `kind = "imost_vae"`), initial weights, training batches, the weights file, and the
 //! registry through which each backend crate (`backends/*`) offers its implementation.
 //!
-//! A learner config names its backend (`backend = "candle" | "burn" | "tch"`); the
+//! A learner config names its backend (`backend = "candle" | "native" | "burn" | "tch"`); the
 //! config is validated here, and `build` hands it to the backend registered under that
 //! name. Everything random (initial weights, pixel draws, the VAE's ε) is drawn here,
 //! from the config seed, so every backend sees the same numbers and the
@@ -26,22 +26,26 @@ pub use wvn_mlp::WvnMlpConfig;
 #[serde(rename_all = "lowercase")]
 pub enum BackendName {
     /// Pure Rust, always built: `backends/candle`.
-    #[default]
     Candle,
     /// burn's ndarray backend with autodiff: `backends/burn`, cargo feature `burn`.
     Burn,
     /// libtorch through tch: `backends/tch`, cargo feature `tch`.
     Tch,
+    /// Pure Rust, always built: hand-written forward and backward passes on ndarray,
+    /// `backends/native`; the fastest on CPU, and the default.
+    #[default]
+    Native,
 }
 
 impl BackendName {
-    pub const ALL: [BackendName; 3] = [BackendName::Candle, BackendName::Burn, BackendName::Tch];
+    pub const ALL: [BackendName; 4] = [BackendName::Candle, BackendName::Burn, BackendName::Tch, BackendName::Native];
 
     pub fn as_str(self) -> &'static str {
         match self {
             BackendName::Candle => "candle",
             BackendName::Burn => "burn",
             BackendName::Tch => "tch",
+            BackendName::Native => "native",
         }
     }
 }
@@ -103,7 +107,7 @@ pub mod __private {
     pub use inventory;
 }
 
-/// The backends linked into this build, candle first.
+/// The backends linked into this build, candle first (the comparisons' reference).
 pub fn linked_backends() -> Vec<BackendName> {
     let mut names: Vec<BackendName> = inventory::iter::<BackendEntry>.into_iter().map(|e| e.name).collect();
     names.sort();

@@ -18,7 +18,7 @@ use crate::{BackendName, LearnerSpec};
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct WvnMlpConfig {
-    /// Inference backend: "candle" (default), "burn" or "tch".
+    /// Inference backend: "native" (default), "candle", "burn" or "tch".
     pub backend: BackendName,
     /// Hidden widths. Default [256, 32], WVN's.
     pub hidden: Vec<usize>,
@@ -35,7 +35,7 @@ pub struct WvnMlpConfig {
 impl Default for WvnMlpConfig {
     fn default() -> Self {
         Self {
-            backend: BackendName::Candle,
+            backend: BackendName::Native,
             hidden: vec![256, 32],
             learning_rate: 1e-3,
             w_trav: 0.03,

@@ -42,8 +42,9 @@ enum Command {
         /// For `annotators`: a walk to measure on instead of renders of the five-scene walk.
         #[arg(long)]
         walk: Option<std::path::PathBuf>,
-        /// For `learners`: the backends to compare (tch runs `setup-libtorch` first).
-        #[arg(long, value_delimiter = ',', default_value = "candle,burn")]
+        /// For `learners`: the backends to compare (candle and native are always built; tch
+        /// runs `setup-libtorch` first).
+        #[arg(long, value_delimiter = ',', default_value = "candle,native,burn")]
         backends: Vec<String>,
     },
     /// Fetch libtorch (CPU) for the `tch` backend from PyPI with pip, into the cache
@@ -161,9 +162,10 @@ fn main() -> anyhow::Result<()> {
             let mut command = std::process::Command::new(cargo);
             command.current_dir(tidy::workspace_root()).args(["bench", "-p", package, "--bench", bench]);
             if which == "learners" {
-                let features: Vec<&str> = backends.iter().map(String::as_str).filter(|b| *b != "candle").collect();
+                let features: Vec<&str> =
+                    backends.iter().map(String::as_str).filter(|b| !["candle", "native"].contains(b)).collect();
                 if let Some(unknown) = features.iter().find(|b| !["burn", "tch"].contains(b)) {
-                    anyhow::bail!("unknown backend `{unknown}`; known backends: candle, burn, tch");
+                    anyhow::bail!("unknown backend `{unknown}`; known backends: candle, native, burn, tch");
                 }
                 if features.contains(&"tch") {
                     for (key, value) in libtorch::environment(None)? {

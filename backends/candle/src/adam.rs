@@ -76,7 +76,7 @@ impl Adam {
         for (i, slot) in self.slots.iter().enumerate() {
             for (kind, var) in [("m", &slot.m), ("v", &slot.v)] {
                 out.push(NamedTensor {
-                    name: format!("adam.{kind}.{i}"),
+                    name: adam::moment_name(kind, i),
                     shape: var.as_tensor().dims().to_vec(),
                     values: var.as_tensor().flatten_all()?.to_vec1()?,
                 });
@@ -90,7 +90,7 @@ impl Adam {
     pub fn restore(&mut self, moments: &[NamedTensor], steps: u64) -> Result<()> {
         for (i, slot) in self.slots.iter().enumerate() {
             for (kind, var) in [("m", &slot.m), ("v", &slot.v)] {
-                let name = format!("adam.{kind}.{i}");
+                let name = adam::moment_name(kind, i);
                 let Some(t) = moments.iter().find(|t| t.name == name) else {
                     return Err(imost_core::Error::InvalidInput(format!("the checkpoint has no `{name}`")).into());
                 };
@@ -102,21 +102,13 @@ impl Adam {
     }
 }
 
-const STEPS_KEY: &str = "adam.steps";
-
 /// A checkpoint file: the weights of `stacks`, `adam`'s moments and its step count.
 pub fn save_checkpoint(
     stacks: &[&dyn imost_learners::weights::WeightStack],
     adam: &Adam,
     path: &std::path::Path,
 ) -> imost_core::Result<()> {
-    let mut tensors = Vec::new();
-    for stack in stacks {
-        tensors.extend(stack.export()?);
-    }
-    tensors.extend(adam.moments()?);
-    let metadata = std::collections::HashMap::from([(STEPS_KEY.to_owned(), adam.steps().to_string())]);
-    imost_learners::weights::save_with_metadata(&tensors, Some(metadata), path)
+    adam::save_checkpoint(stacks, adam.moments()?, adam.steps(), path)
 }
 
 /// Restores what [`save_checkpoint`] wrote, refusing other shapes and a missing step count.
@@ -125,11 +117,6 @@ pub fn load_checkpoint(
     adam: &mut Adam,
     path: &std::path::Path,
 ) -> imost_core::Result<()> {
-    let steps: u64 = imost_learners::weights::read_metadata(path)?
-        .get(STEPS_KEY)
-        .and_then(|s| s.parse().ok())
-        .ok_or_else(|| imost_core::Error::parse(path, None, Some(STEPS_KEY), "missing or not a count"))?;
-    let moments = imost_learners::weights::load(&adam.moments()?, path)?;
-    imost_learners::weights::load_stacks(stacks, path)?;
+    let (moments, steps) = adam::load_checkpoint(stacks, &adam.moments()?, path)?;
     adam.restore(&moments, steps).map_err(Into::into)
 }

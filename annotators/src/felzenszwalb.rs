@@ -6,6 +6,7 @@
 //! so several scales cost one sort.
 
 use imost_core::{Error, FeatureMap, Result, RgbImage};
+use rayon::prelude::*;
 
 /// Union-find with component sizes and internal differences.
 struct Forest {
@@ -50,25 +51,31 @@ pub fn sorted_edges(features: &PixelFeatures<'_>) -> Vec<(f32, u32, u32)> {
     let (w, h, c) = (features.width, features.height, features.channels);
     let at = |i: usize| &features.values[i * c..(i + 1) * c];
     let distance = |a: usize, b: usize| at(a).iter().zip(at(b)).map(|(x, y)| (x - y) * (x - y)).sum::<f32>().sqrt();
-    let mut edges = Vec::with_capacity(4 * w * h);
-    for y in 0..h {
-        for x in 0..w {
-            let i = y * w + x;
-            let mut push = |j: usize| edges.push((distance(i, j), i as u32, j as u32));
-            if x + 1 < w {
-                push(i + 1);
-            }
-            if y + 1 < h {
-                push(i + w);
+    // Rows in parallel, concatenated in scan order: the same list as a serial scan.
+    let rows: Vec<Vec<(f32, u32, u32)>> = (0..h)
+        .into_par_iter()
+        .map(|y| {
+            let mut row = Vec::with_capacity(4 * w);
+            for x in 0..w {
+                let i = y * w + x;
+                let mut push = |j: usize| row.push((distance(i, j), i as u32, j as u32));
                 if x + 1 < w {
-                    push(i + w + 1);
+                    push(i + 1);
                 }
-                if x > 0 {
-                    push(i + w - 1);
+                if y + 1 < h {
+                    push(i + w);
+                    if x + 1 < w {
+                        push(i + w + 1);
+                    }
+                    if x > 0 {
+                        push(i + w - 1);
+                    }
                 }
             }
-        }
-    }
+            row
+        })
+        .collect();
+    let mut edges = rows.concat();
     // A stable radix sort on the weight: ties keep their (deterministic) scan order.
     radsort::sort_by_key(&mut edges, |e| e.0);
     edges

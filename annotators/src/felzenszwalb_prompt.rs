@@ -9,6 +9,8 @@ use imost_core::config::{AnnotatorConfig, BuildContext};
 use imost_core::error::require_at_least;
 use imost_core::{Annotator, ConfigError, FeatureMap, FootprintPrompts, Label, Mask, Result, RgbImage};
 
+use rayon::prelude::*;
+
 use crate::felzenszwalb::{colour_feature_edges, segment};
 use crate::prompt::{Candidates, Outside, has_positive, prompt_points, select};
 
@@ -96,10 +98,12 @@ impl FelzenszwalbPrompt {
         let (w, h) = (image.width() as usize, image.height() as usize);
         let edges = colour_feature_edges(image, features, self.config.colour_sigma, self.config.feature_weight)?;
         let min_size = ((w * h) as f64 * self.config.min_segment_fraction).round() as usize;
+        // The scales are independent passes over the shared edge list.
+        let segmentations: Vec<(Vec<u32>, usize)> =
+            self.config.scales.par_iter().map(|&scale| segment(w * h, &edges, scale, min_size.max(1))).collect();
         let mut candidates = Candidates::new(w, h);
-        for &scale in &self.config.scales {
-            let (labels, count) = segment(w * h, &edges, scale, min_size.max(1));
-            candidates.push_segmentation(&labels, count);
+        for (labels, count) in &segmentations {
+            candidates.push_segmentation(labels, *count);
         }
         Ok(candidates)
     }

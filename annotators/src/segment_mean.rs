@@ -10,6 +10,8 @@ use imost_core::config::{BuildContext, RefinerConfig};
 use imost_core::error::require_at_least;
 use imost_core::{ConfigError, Error, FeatureMap, RefineGuide, Refiner, Result, RgbImage, ScoreMap};
 
+use rayon::prelude::*;
+
 use crate::felzenszwalb::{colour_feature_edges, segment};
 
 /// `kind = "segment_mean"`.
@@ -81,7 +83,7 @@ impl Refiner for SegmentMean {
         let pixels = image.width() as usize * image.height() as usize;
         let edges = colour_feature_edges(image, features, self.config.colour_sigma, self.config.feature_weight)?;
         let min_size = ((pixels as f64 * self.config.min_segment_fraction).round() as usize).max(1);
-        let layers = self.config.scales.iter().map(|&scale| segment(pixels, &edges, scale, min_size)).collect();
+        let layers = self.config.scales.par_iter().map(|&scale| segment(pixels, &edges, scale, min_size)).collect();
         Ok(Box::new(Segmentations { pixels, layers }))
     }
 

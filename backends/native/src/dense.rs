@@ -195,9 +195,9 @@ mod tests {
         let grad_x = dense.backward(x.view(), &trace, target.clone(), &mut grads, true).expect("input gradient");
         // Small enough that no ReLU input of this seeded data changes sign.
         let h = 1e-3;
-        for layer in 0..2 {
+        for (layer, grad) in grads.iter().enumerate() {
             for p in 0..2 {
-                let analytic = grads[layer].parameters()[p].to_vec();
+                let analytic = grad.parameters()[p].to_vec();
                 for (k, &a) in analytic.iter().enumerate() {
                     let original = dense.layers[layer].parameters()[p][k];
                     dense.layers[layer].parameters_mut()[p][k] = original + h;

@@ -15,24 +15,28 @@ use crate::lab::rgb_to_lab;
 #[serde(default, deny_unknown_fields)]
 pub struct LabTextureConfig {
     /// σ (pixels) at which L*, a*, b* are smoothed, three channels each. Default
-    /// [1.0, 4.0]: pixel colour and the colour of its neighbourhood.
+    /// [3.0, 8.0]: the colour of a pixel's patch and of its neighbourhood. Like the
+    /// paper's ViT features (one per 8×8 patch), a descriptor of the patch, not the
+    /// pixel: grout lines and plank seams do not read as another surface. On the
+    /// five-scene walk these and the texture scales below gave 0.907 / 0.916 average
+    /// final IoU (seeds 0, 1) against 0.891 / 0.885 at [1, 4] and [1, 2, 4].
     pub colour_scales: Vec<f32>,
     /// σ (pixels) of the derivative filters, four orientation channels each. Default
-    /// [1.0, 2.0, 4.0]: fine grain to coarse pattern, an octave apart.
+    /// [2.0, 4.0, 8.0]: fine grain to coarse pattern, an octave apart.
     pub texture_scales: Vec<f32>,
     /// Energies are averaged over σ = `energy_window` × the filter's σ. Default 2.0.
     pub energy_window: f32,
-    /// σ (pixels) of the window of the local L* contrast channel; 0 drops it. Default 4.0.
+    /// σ (pixels) of the window of the local L* contrast channel; 0 drops it. Default 8.0.
     pub contrast_scale: f32,
 }
 
 impl Default for LabTextureConfig {
     fn default() -> Self {
         Self {
-            colour_scales: vec![1.0, 4.0],
-            texture_scales: vec![1.0, 2.0, 4.0],
+            colour_scales: vec![3.0, 8.0],
+            texture_scales: vec![2.0, 4.0, 8.0],
             energy_window: 2.0,
-            contrast_scale: 4.0,
+            contrast_scale: 8.0,
         }
     }
 }
@@ -159,8 +163,11 @@ impl Group {
                     .collect()
             }
             Group::Contrast(sigma) => {
-                let lightness = &lab[0];
-                let mean = gaussian(lightness, width, height, sigma);
+                // Variance is shift-invariant; centring on the image's mean keeps
+                // E[L²] − E[L]² from cancelling catastrophically in f32 on flat ground.
+                let centre = lab[0].iter().map(|&v| f64::from(v)).sum::<f64>() / lab[0].len().max(1) as f64;
+                let lightness: Vec<f32> = lab[0].iter().map(|&v| v - centre as f32).collect();
+                let mean = gaussian(&lightness, width, height, sigma);
                 let squares: Vec<f32> = lightness.iter().map(|v| v * v).collect();
                 let mean_sq = gaussian(&squares, width, height, sigma);
                 vec![mean.iter().zip(&mean_sq).map(|(m, s)| (s - m * m).max(0.0).sqrt() / CONTRAST_UNIT).collect()]
@@ -238,7 +245,8 @@ mod tests {
     fn stripes_excite_the_orientation_across_them() {
         // Vertical stripes (varying along x) of period 4 px.
         let stripes = RgbImage::from_fn(32, 32, |x, _| if (x / 2) % 2 == 0 { Rgb([200; 3]) } else { Rgb([50; 3]) });
-        let map = extractor().extract(&stripes).unwrap();
+        let fine = LabTextureConfig { texture_scales: vec![1.0, 2.0, 4.0], ..Default::default() };
+        let map = LabTexture::new(fine).extract(&stripes).unwrap();
         let centre = 16 * 32 + 16;
         // Scale σ=1: channel 6 is |∂x|, 7 is |∂y|.
         let (ex, ey) = (map.channel(6)[centre], map.channel(7)[centre]);

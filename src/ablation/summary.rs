@@ -323,6 +323,24 @@ impl Summary {
                     if meets { "met" } else { "not met" }
                 ));
             }
+            if let Some(fps) = imost.metric("frames_per_second").map(|m| m.mean) {
+                let verdict = match (fps >= 10.0, self.jobs) {
+                    (true, _) => "met",
+                    (false, 1) => "not met",
+                    (false, _) => "not met with runs sharing the cores (measure with --jobs 1)",
+                };
+                lines.push(format!("{}: {fps:.1} frames/s (target ≥ 10): {verdict}.", imost.variant));
+            }
+            let average = |r: &SummaryRow| r.metric("average_final_iou").map(|m| m.mean);
+            if let Some(raw) = find("imost-wo-refiner")
+                && let (Some(a), Some(b)) = (average(imost), average(raw))
+            {
+                lines.push(format!(
+                    "The refiner moves {}'s average final IoU by {:+.3} ({b:.3} without it, {a:.3} with it).",
+                    imost.variant,
+                    a - b
+                ));
+            }
         }
         lines
     }

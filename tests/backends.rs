@@ -15,7 +15,7 @@ fn config_on(backend: &str, learner: &str) -> PipelineConfig {
     let path =
         common::repo_file(if learner == "imost_vae" { "configs/imost-footprint.toml" } else { "configs/wvn.toml" });
     let text =
-        std::fs::read_to_string(&path).unwrap().replace("backend = \"candle\"", &format!("backend = \"{backend}\""));
+        std::fs::read_to_string(&path).unwrap().replace("backend = \"native\"", &format!("backend = \"{backend}\""));
     assert!(text.contains(&format!("backend = \"{backend}\"")), "the shipped config names its backend");
     PipelineConfig::from_toml(&text, &path.display().to_string()).unwrap()
 }
@@ -27,7 +27,7 @@ fn build_error(backend: &str) -> Option<String> {
 #[test]
 fn an_unknown_backend_is_a_parse_error_naming_the_key() {
     let path = common::repo_file("configs/wvn.toml");
-    let text = std::fs::read_to_string(&path).unwrap().replace("backend = \"candle\"", "backend = \"cuda\"");
+    let text = std::fs::read_to_string(&path).unwrap().replace("backend = \"native\"", "backend = \"cuda\"");
     let message = PipelineConfig::from_toml(&text, "wvn.toml").unwrap_err().to_string();
     assert!(message.contains("learner.backend") && message.contains("candle"), "{message}");
 }

@@ -33,6 +33,7 @@ fn list_shows_every_plugin_sorted_per_trait() {
     let mut expected = vec!["candle"];
     expected.extend(cfg!(feature = "burn").then_some("burn"));
     expected.extend(cfg!(feature = "tch").then_some("tch"));
+    expected.push("native");
     let value = |line: Option<&str>| line.and_then(|l| l.split_once("): ")).map(|(_, v)| v.trim().to_owned());
     let mut lines = backends.lines();
     assert_eq!(value(lines.next()), Some(expected.join(", ")), "{backends}");
@@ -68,7 +69,9 @@ fn list_shows_every_plugin_sorted_per_trait() {
             "  wvn_unbounded",
             "Learner",
             "  imost_vae",
-            "  wvn_mlp"
+            "  wvn_mlp",
+            "Refiner",
+            "  segment_mean",
         ]
     );
 }

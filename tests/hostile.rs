@@ -155,12 +155,12 @@ fn every_absurd_config_is_refused_naming_its_key() {
         ("k = 0", knn.replace("kind = \"knn\"", "kind = \"knn\"\nclusters = 0"), "`annotator.clusters`"),
         (
             "negative learning rate",
-            base.replace("backend = \"candle\"", "backend = \"candle\"\nlearning_rate = -0.001"),
+            base.replace("backend = \"native\"", "backend = \"native\"\nlearning_rate = -0.001"),
             "`learner.learning_rate`",
         ),
         (
             "NaN learning rate",
-            base.replace("backend = \"candle\"", "backend = \"candle\"\nlearning_rate = nan"),
+            base.replace("backend = \"native\"", "backend = \"native\"\nlearning_rate = nan"),
             "`learner.learning_rate`",
         ),
         ("zero steps per batch", base.replace("batch_nodes = 8", "batch_nodes = 0"), "`online.batch_nodes`"),

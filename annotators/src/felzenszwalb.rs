@@ -5,7 +5,8 @@
 //! components are merged into a neighbour afterwards. The sorted edge list is shared,
 //! so several scales cost one sort.
 
-use imost_core::{Error, FeatureMap, Result, RgbImage};
+use imost_core::error::require_at_least;
+use imost_core::{ConfigError, FeatureMap, Result, RgbImage};
 use rayon::prelude::*;
 
 /// Union-find with component sizes and internal differences.
@@ -126,13 +127,7 @@ pub fn colour_feature_edges(
     feature_weight: f32,
 ) -> Result<Vec<(f32, u32, u32)>> {
     let (w, h) = (image.width() as usize, image.height() as usize);
-    if (features.width(), features.height()) != (w, h) {
-        return Err(Error::shape(
-            "feature map",
-            format!("{w}×{h} (the image)"),
-            format!("{}×{}", features.width(), features.height()),
-        ));
-    }
+    features.check_size_of(image)?;
     features.check_finite()?;
     let lab = imost_extractors::lab::rgb_to_lab(image);
     let planes: Vec<Vec<f32>> = lab
@@ -156,6 +151,50 @@ pub fn colour_feature_edges(
         }
     }
     Ok(sorted_edges(&PixelFeatures { width: w, height: h, channels, values: &values }))
+}
+
+/// The settings of a multi-scale segmentation, as the configs that run one hold them.
+#[derive(Debug, Clone, Copy)]
+pub struct MultiScale<'a> {
+    /// One segmentation per scale (k), over colour in units of 100 Lab.
+    pub scales: &'a [f32],
+    /// Segments smaller than this fraction of the image are merged into a neighbour.
+    pub min_segment_fraction: f64,
+    /// Weight of the dense features beside colour (see [`colour_feature_edges`]).
+    pub feature_weight: f32,
+    /// Gaussian blur of the colour planes, pixels.
+    pub colour_sigma: f32,
+}
+
+impl MultiScale<'_> {
+    /// Checks every setting, naming the key at fault.
+    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
+        require_at_least("scales", self.scales.len(), 1)?;
+        if let Some((i, s)) = self.scales.iter().enumerate().find(|(_, s)| !(s.is_finite() && **s > 0.0)) {
+            return Err(ConfigError::invalid(format!("scales[{i}]"), format!("must be positive, found {s}")));
+        }
+        if !(self.min_segment_fraction.is_finite() && (0.0..=0.5).contains(&self.min_segment_fraction)) {
+            return Err(ConfigError::invalid(
+                "min_segment_fraction",
+                format!("must be in [0, 0.5], found {}", self.min_segment_fraction),
+            ));
+        }
+        for (key, value) in [("feature_weight", self.feature_weight), ("colour_sigma", self.colour_sigma)] {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(ConfigError::invalid(key, format!("must be zero or positive, found {value}")));
+            }
+        }
+        Ok(())
+    }
+
+    /// One segmentation of `image` per scale, in scale order: (label per pixel, label
+    /// count). The scales are independent passes over one sorted edge list, run in parallel.
+    pub fn segment(&self, image: &RgbImage, features: &FeatureMap) -> Result<Vec<(Vec<u32>, usize)>> {
+        let pixels = image.width() as usize * image.height() as usize;
+        let edges = colour_feature_edges(image, features, self.colour_sigma, self.feature_weight)?;
+        let min_size = ((pixels as f64 * self.min_segment_fraction).round() as usize).max(1);
+        Ok(self.scales.par_iter().map(|&scale| segment(pixels, &edges, scale, min_size)).collect())
+    }
 }
 
 #[cfg(test)]

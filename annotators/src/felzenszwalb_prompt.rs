@@ -6,12 +6,9 @@
 //! footprints into the mask. No model file is involved.
 
 use imost_core::config::{AnnotatorConfig, BuildContext};
-use imost_core::error::require_at_least;
 use imost_core::{Annotator, ConfigError, FeatureMap, FootprintPrompts, Label, Mask, Result, RgbImage};
 
-use rayon::prelude::*;
-
-use crate::felzenszwalb::{colour_feature_edges, segment};
+use crate::felzenszwalb::MultiScale;
 use crate::prompt::{Candidates, Outside, has_positive, prompt_points, select};
 
 /// `kind = "felzenszwalb_prompt"`.
@@ -56,25 +53,26 @@ impl Default for FelzenszwalbPromptConfig {
     }
 }
 
+impl FelzenszwalbPromptConfig {
+    fn segmentation(&self) -> MultiScale<'_> {
+        MultiScale {
+            scales: &self.scales,
+            min_segment_fraction: self.min_segment_fraction,
+            feature_weight: self.feature_weight,
+            colour_sigma: self.colour_sigma,
+        }
+    }
+}
+
 #[typetag::serde(name = "felzenszwalb_prompt")]
 impl AnnotatorConfig for FelzenszwalbPromptConfig {
     fn build(&self, _: &BuildContext) -> std::result::Result<Box<dyn Annotator>, ConfigError> {
-        require_at_least("scales", self.scales.len(), 1)?;
-        if let Some((i, s)) = self.scales.iter().enumerate().find(|(_, s)| !(s.is_finite() && **s > 0.0)) {
-            return Err(ConfigError::invalid(format!("scales[{i}]"), format!("must be positive, found {s}")));
-        }
-        for (key, value, max) in [
-            ("min_segment_fraction", self.min_segment_fraction, 0.5),
-            ("negative_top_fraction", self.negative_top_fraction, 1.0),
-        ] {
-            if !(value.is_finite() && (0.0..=max).contains(&value)) {
-                return Err(ConfigError::invalid(key, format!("must be in [0, {max}], found {value}")));
-            }
-        }
-        for (key, value) in [("feature_weight", self.feature_weight), ("colour_sigma", self.colour_sigma)] {
-            if !(value.is_finite() && value >= 0.0) {
-                return Err(ConfigError::invalid(key, format!("must be zero or positive, found {value}")));
-            }
+        self.segmentation().validate()?;
+        if !(self.negative_top_fraction.is_finite() && (0.0..=1.0).contains(&self.negative_top_fraction)) {
+            return Err(ConfigError::invalid(
+                "negative_top_fraction",
+                format!("must be in [0, 1], found {}", self.negative_top_fraction),
+            ));
         }
         Ok(Box::new(FelzenszwalbPrompt { config: self.clone() }))
     }
@@ -96,11 +94,7 @@ impl FelzenszwalbPrompt {
     /// Candidate masks of one image: every segment of every scale.
     pub fn candidates(&self, image: &RgbImage, features: &FeatureMap) -> Result<Candidates> {
         let (w, h) = (image.width() as usize, image.height() as usize);
-        let edges = colour_feature_edges(image, features, self.config.colour_sigma, self.config.feature_weight)?;
-        let min_size = ((w * h) as f64 * self.config.min_segment_fraction).round() as usize;
-        // The scales are independent passes over the shared edge list.
-        let segmentations: Vec<(Vec<u32>, usize)> =
-            self.config.scales.par_iter().map(|&scale| segment(w * h, &edges, scale, min_size.max(1))).collect();
+        let segmentations = self.config.segmentation().segment(image, features)?;
         let mut candidates = Candidates::new(w, h);
         for (labels, count) in &segmentations {
             candidates.push_segmentation(labels, *count);

@@ -149,13 +149,7 @@ impl Knn {
 impl Annotator for Knn {
     fn annotate(&self, image: &RgbImage, features: &FeatureMap, prompts: &FootprintPrompts) -> Result<Mask> {
         let (w, h) = (image.width() as usize, image.height() as usize);
-        if (features.width(), features.height()) != (w, h) {
-            return Err(Error::shape(
-                "feature map",
-                format!("{w}×{h} (the image)"),
-                format!("{}×{}", features.width(), features.height()),
-            ));
-        }
+        features.check_size_of(image)?;
         if !has_positive(prompts) {
             return Ok(Mask::filled(w, h, Label::Unknown));
         }

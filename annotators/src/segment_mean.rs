@@ -7,12 +7,9 @@
 //! ground that is one region.
 
 use imost_core::config::{BuildContext, RefinerConfig};
-use imost_core::error::require_at_least;
 use imost_core::{ConfigError, Error, FeatureMap, RefineGuide, Refiner, Result, RgbImage, ScoreMap};
 
-use rayon::prelude::*;
-
-use crate::felzenszwalb::{colour_feature_edges, segment};
+use crate::felzenszwalb::MultiScale;
 
 /// `kind = "segment_mean"`.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -37,24 +34,21 @@ impl Default for SegmentMeanConfig {
     }
 }
 
+impl SegmentMeanConfig {
+    fn segmentation(&self) -> MultiScale<'_> {
+        MultiScale {
+            scales: &self.scales,
+            min_segment_fraction: self.min_segment_fraction,
+            feature_weight: self.feature_weight,
+            colour_sigma: self.colour_sigma,
+        }
+    }
+}
+
 #[typetag::serde(name = "segment_mean")]
 impl RefinerConfig for SegmentMeanConfig {
     fn build(&self, _: &BuildContext) -> std::result::Result<Box<dyn Refiner>, ConfigError> {
-        require_at_least("scales", self.scales.len(), 1)?;
-        if let Some((i, s)) = self.scales.iter().enumerate().find(|(_, s)| !(s.is_finite() && **s > 0.0)) {
-            return Err(ConfigError::invalid(format!("scales[{i}]"), format!("must be positive, found {s}")));
-        }
-        if !(self.min_segment_fraction.is_finite() && (0.0..=0.5).contains(&self.min_segment_fraction)) {
-            return Err(ConfigError::invalid(
-                "min_segment_fraction",
-                format!("must be in [0, 0.5], found {}", self.min_segment_fraction),
-            ));
-        }
-        for (key, value) in [("feature_weight", self.feature_weight), ("colour_sigma", self.colour_sigma)] {
-            if !(value.is_finite() && value >= 0.0) {
-                return Err(ConfigError::invalid(key, format!("must be zero or positive, found {value}")));
-            }
-        }
+        self.segmentation().validate()?;
         Ok(Box::new(SegmentMean { config: self.clone() }))
     }
 }
@@ -81,9 +75,7 @@ struct Segmentations {
 impl Refiner for SegmentMean {
     fn guide(&self, image: &RgbImage, features: &FeatureMap) -> Result<RefineGuide> {
         let pixels = image.width() as usize * image.height() as usize;
-        let edges = colour_feature_edges(image, features, self.config.colour_sigma, self.config.feature_weight)?;
-        let min_size = ((pixels as f64 * self.config.min_segment_fraction).round() as usize).max(1);
-        let layers = self.config.scales.par_iter().map(|&scale| segment(pixels, &edges, scale, min_size)).collect();
+        let layers = self.config.segmentation().segment(image, features)?;
         Ok(Box::new(Segmentations { pixels, layers }))
     }
 

@@ -85,6 +85,15 @@ impl FeatureMap {
         out
     }
 
+    /// Fails when the map is not at `image`'s resolution (annotators that read both).
+    pub fn check_size_of(&self, image: &image::RgbImage) -> Result<()> {
+        let (w, h) = (image.width() as usize, image.height() as usize);
+        if (self.width, self.height) == (w, h) {
+            return Ok(());
+        }
+        Err(Error::shape("feature map", format!("{w}×{h} (the image)"), format!("{}×{}", self.width, self.height)))
+    }
+
     /// Fails when any value is NaN or infinite, naming the first one.
     pub fn check_finite(&self) -> Result<()> {
         match self.data.iter().position(|v| !v.is_finite()) {

@@ -80,15 +80,13 @@ impl Adam {
     pub fn restore(&mut self, moments: &[NamedTensor], steps: u64) -> imost_core::Result<()> {
         let mut i = 0;
         for (m, v) in self.m.iter_mut().flatten().zip(self.v.iter_mut().flatten()) {
-            for p in 0..2 {
-                for (kind, target) in [("m", &mut *m), ("v", &mut *v)] {
+            for (m_part, v_part) in m.parameters_mut().into_iter().zip(v.parameters_mut()) {
+                for (kind, slot) in [("m", m_part), ("v", v_part)] {
                     let name = adam::moment_name(kind, i);
                     let found = moments
                         .iter()
                         .find(|t| t.name == name)
                         .ok_or_else(|| imost_core::Error::InvalidInput(format!("the checkpoint has no `{name}`")))?;
-                    let [weight, bias] = target.parameters_mut();
-                    let slot = if p == 0 { weight } else { bias };
                     if slot.len() != found.values.len() {
                         return Err(imost_core::Error::shape(name, slot.len(), found.values.len()));
                     }

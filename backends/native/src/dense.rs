@@ -102,37 +102,52 @@ impl Dense {
         unreachable!("a stack has at least one layer")
     }
 
-    /// Adds the gradients of the parameters for output gradient `grad_output` into
-    /// `grads`, and returns the input's gradient when `want_input` (the first layer's
-    /// product is skipped otherwise). `x` and `trace` are the forward pass's.
+    /// Adds the parameters' gradients for output gradient `grad_output` into `grads`
+    /// and returns the input's gradient. `x` and `trace` are the forward pass's.
     pub fn backward(
         &self,
         x: ArrayView2<f32>,
         trace: &Trace,
         grad_output: Array2<f32>,
         grads: &mut [Layer],
-        want_input: bool,
-    ) -> Option<Array2<f32>> {
+    ) -> Array2<f32> {
+        let first = self.backward_to_first(x, trace, grad_output, grads);
+        first.dot(&self.layers[0].weight)
+    }
+
+    /// [`Self::backward`] for a stack whose input needs no gradient: the first layer's
+    /// input product is skipped.
+    pub fn accumulate(&self, x: ArrayView2<f32>, trace: &Trace, grad_output: Array2<f32>, grads: &mut [Layer]) {
+        self.backward_to_first(x, trace, grad_output, grads);
+    }
+
+    /// Accumulates every layer's gradients and returns the gradient at the first
+    /// layer's output (before the input product).
+    fn backward_to_first(
+        &self,
+        x: ArrayView2<f32>,
+        trace: &Trace,
+        grad_output: Array2<f32>,
+        grads: &mut [Layer],
+    ) -> Array2<f32> {
         let mut grad = grad_output;
         for (i, (layer, acc)) in self.layers.iter().zip(grads.iter_mut()).enumerate().rev() {
             let input = if i == 0 { x } else { trace.hidden[i - 1].view() };
             general_mat_mul(1.0, &grad.t(), &input, 1.0, &mut acc.weight);
             acc.bias += &grad.sum_axis(Axis(0));
-            if i == 0 && !want_input {
-                return None;
+            if i == 0 {
+                break;
             }
             let mut grad_input = grad.dot(&layer.weight);
-            if i > 0 {
-                // Through the ReLU: the gradient passes where its output is positive.
-                Zip::from(&mut grad_input).and(&trace.hidden[i - 1]).for_each(|g, &h| {
-                    if h <= 0.0 {
-                        *g = 0.0;
-                    }
-                });
-            }
+            // Through the ReLU: the gradient passes where its output is positive.
+            Zip::from(&mut grad_input).and(&trace.hidden[i - 1]).for_each(|g, &h| {
+                if h <= 0.0 {
+                    *g = 0.0;
+                }
+            });
             grad = grad_input;
         }
-        Some(grad)
+        grad
     }
 }
 
@@ -192,7 +207,7 @@ mod tests {
         let loss = |d: &Dense| (d.forward(x.view()) * &target).sum();
         let trace = dense.forward_train(x.view());
         let mut grads = dense.zeros_like();
-        let grad_x = dense.backward(x.view(), &trace, target.clone(), &mut grads, true).expect("input gradient");
+        let grad_x = dense.backward(x.view(), &trace, target.clone(), &mut grads);
         // Small enough that no ReLU input of this seeded data changes sign.
         let h = 1e-3;
         for (layer, grad) in grads.iter().enumerate() {

@@ -154,10 +154,7 @@ impl ImostVae {
         let grad_logvar_hat =
             ((&var + &mu_gap.mapv(|g| g * g)) / (&var_hat * 2.0)).mapv(|q| (0.5 - q) * c_kl) * &logvar_hat_pass;
         let grad_enc_hat = join_columns(&grad_mu_hat, &grad_logvar_hat)?;
-        let mut grad_x_hat = self
-            .encoder
-            .backward(x_hat.view(), &enc_hat, grad_enc_hat, &mut grads[0], true)
-            .unwrap_or_else(|| Array2::zeros((n, d)));
+        let mut grad_x_hat = self.encoder.backward(x_hat.view(), &enc_hat, grad_enc_hat, &mut grads[0]);
         if positives > 0 {
             let c = config.w_reco * 2.0 / (d as f32 * positives as f32);
             for ((mut g, dr), &p) in grad_x_hat.rows_mut().into_iter().zip(diff.rows()).zip(&positive) {
@@ -166,24 +163,19 @@ impl ImostVae {
                 }
             }
         }
-        let mut grad_z = self
-            .decoder
-            .backward(z.view(), &dec, grad_x_hat, &mut grads[1], true)
-            .unwrap_or_else(|| Array2::zeros((n, l)));
+        let mut grad_z = self.decoder.backward(z.view(), &dec, grad_x_hat, &mut grads[1]);
         if weight_sum > 0.0 {
             let c = config.w_trav / weight_sum;
             let grad_logits =
                 Array2::from_shape_fn((n, 1), |(i, _)| c * weights[i] * (sigmoid(logits[i]) - positive[i]));
-            if let Some(g) = self.head.backward(z.view(), &head, grad_logits, &mut grads[2], true) {
-                grad_z += &g;
-            }
+            grad_z += &self.head.backward(z.view(), &head, grad_logits, &mut grads[2]);
         }
         // z = μ + σ·ε, σ = e^{½ log σ²}; plus KL's direct terms ∂/∂μ = (μ − μ̂)/σ̂²,
         // ∂/∂log σ² = −½ + σ²/(2σ̂²).
         let grad_mu = &grad_z + &(&mu_gap / &var_hat * c_kl);
         let grad_logvar = (&grad_z * &eps * &sigma * 0.5 + (&var / &var_hat * 0.5 - 0.5) * c_kl) * &logvar_pass;
         let grad_enc = join_columns(&grad_mu, &grad_logvar)?;
-        self.encoder.backward(x, &enc, grad_enc, &mut grads[0], false);
+        self.encoder.accumulate(x, &enc, grad_enc, &mut grads[0]);
         self.optimiser.step(&mut [&mut self.encoder, &mut self.decoder, &mut self.head], &grads);
 
         Ok(TrainReport {

@@ -97,7 +97,7 @@ impl WvnMlp {
             }
         }
         let mut grads = [self.mlp.zeros_like()];
-        self.mlp.backward(x, &trace, grad, &mut grads[0], false);
+        self.mlp.accumulate(x, &trace, grad, &mut grads[0]);
         self.optimiser.step(&mut [&mut self.mlp], &grads);
         Ok(TrainReport {
             loss: loss_value,

@@ -99,7 +99,8 @@ enum Command {
     List,
     /// Render a simulated walk (a walk file, or a built-in walk by name: five-scenes).
     Sim {
-        /// The walk file (see sim/walks/), or the name of a built-in walk.
+        /// The walk file (see sim/walks/), or a built-in walk: `five-scenes`, or a walk of
+        /// a family, `validation-<seed>` or `test-<seed>` (generated from the seed).
         walk: String,
         /// The walk folder to write.
         #[arg(long)]

@@ -332,9 +332,10 @@ fn stream(
             .spawn_scoped(scope, move || preparer.run(start, &sender))
             .map_err(|e| Error::io(&options.out, e))?;
         let mut evaluation_seconds = 0.0;
-        // A stage ends at the last train frame of each scene.
+        // A stage is a contiguous run of one scene's train frames: a scene the walk comes
+        // back to gets a stage at each visit, so what is forgotten between them is measured.
         let stage_end: Vec<bool> =
-            (0..train.len()).map(|i| train[i + 1..].iter().all(|later| later.scene != train[i].scene)).collect();
+            (0..train.len()).map(|i| train.get(i + 1).is_none_or(|next| next.scene != train[i].scene)).collect();
         let continual = config.eval.continual && !test_set.frames.is_empty();
         let bar = progress_bar(train.len(), "stream", options.quiet);
         let started = Instant::now();

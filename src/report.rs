@@ -142,6 +142,17 @@ impl RunReport {
                 f(continual.forgetting_iou),
                 f(continual.backward_transfer_iou)
             );
+            for revisit in &continual.revisits {
+                let _ = writeln!(
+                    out,
+                    "{} comes back: IoU {} after its first visit, {} at its lowest and {} just before it returns, {} after",
+                    revisit.scene,
+                    f(revisit.after_first_visit),
+                    f(revisit.lowest_between),
+                    f(revisit.before_return),
+                    f(revisit.after_return)
+                );
+            }
         }
         let _ = writeln!(
             out,

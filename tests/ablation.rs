@@ -99,7 +99,7 @@ fn numbers_do_not_depend_on_parallelism_and_finished_runs_are_not_redone() {
     assert!(report.contains("| after \\ on | park | brick_road | indoor | street | gravel_road |"), "{report}");
     let runs_csv = std::fs::read_to_string(out.join("runs.csv")).unwrap();
     assert_eq!(runs_csv.lines().count(), 1 + 4);
-    assert!(runs_csv.starts_with("variant,point,seed,auroc,beta,f1,precision,recall,iou,average_final_iou"));
+    assert!(runs_csv.starts_with("variant,point,seed,walk,auroc,beta,f1,precision,recall,iou,average_final_iou"));
     let summary_csv = std::fs::read_to_string(out.join("summary.csv")).unwrap();
     assert_eq!(summary_csv.lines().count(), 1 + 2);
     let json: serde_json::Value =
@@ -135,4 +135,92 @@ fn bad_ablations_are_refused_before_any_run_naming_the_problem() {
     assert!(message.contains("ablation.toml") && message.contains("`seeds`"), "{message}");
     let message = refused(&|t| t.replace("name = ", "nmae = "));
     assert!(message.contains("ablation.toml") && message.contains("nmae"), "{message}");
+    let message = refused(&|t| t.replace("path = \"walk\"", "family = \"train\""));
+    assert!(message.contains("`walk.family`") && message.contains("families: validation, test"), "{message}");
+    let message = refused(&|t| t.replace("path = \"walk\"", "path = \"walk\"\nfamily = \"test\""));
+    assert!(message.contains("exactly one of `builtin`, `path` and `family`"), "{message}");
+    let message = refused(&|t| format!("reference = \"imost\"\n{t}"));
+    assert!(message.contains("`reference` names the variant `imost`"), "{message}");
+}
+
+#[test]
+fn a_family_ablation_reports_intervals_over_walks_and_paired_tests() {
+    let dir = tempfile::tempdir().unwrap();
+    setup(dir.path());
+    std::fs::write(
+        dir.path().join("small-memory.toml"),
+        std::fs::read_to_string(dir.path().join("fast.toml"))
+            .unwrap()
+            .replace("name = \"wvn-fifo\"", "name = \"wvn-fifo-3\"")
+            .replace("capacity = 150", "capacity = 3"),
+    )
+    .unwrap();
+    let ablation = dir.path().join("family.toml");
+    std::fs::write(
+        &ablation,
+        "name = \"family\"\nseeds = [0, 1]\n[walk]\nfamily = \"validation\"\nfamily_seeds = [1, 2]\nwidth = 48\n\
+         height = 36\nframes_scale = 0.03\n[[variant]]\nconfig = \"fast.toml\"\n[[variant]]\nconfig = \"small-memory.toml\"\n",
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let outcome = ablate(&ablation, &options(&out, 2)).unwrap();
+    // 2 variants × 2 seeds × 2 walks, each walk rendered once into walks/.
+    assert_eq!(outcome.runs.len(), 8);
+    for walk in ["validation-1", "validation-2"] {
+        assert!(out.join("walks").join(walk).join("walk.toml").is_file(), "{walk}");
+        assert!(out.join("runs").join(walk).join("wvn-fifo-3/base/seed-1/metrics.json").is_file(), "{walk}");
+    }
+    let summary = &outcome.summary;
+    assert_eq!(summary.walks, ["validation-1", "validation-2"]);
+    assert_eq!(summary.reference.as_deref(), Some("wvn-fifo"));
+    let row = summary.rows.iter().find(|r| r.variant == "wvn-fifo").unwrap();
+    // The interval over walks is of the two walks' means over seeds.
+    let per_walk: Vec<f64> = ["validation-1", "validation-2"]
+        .iter()
+        .map(|w| {
+            let values: Vec<f64> = outcome
+                .runs
+                .iter()
+                .filter(|r| r.plan.variant == "wvn-fifo" && r.plan.walk_name == *w)
+                .map(|r| r.report.continual.as_ref().unwrap().average_final_iou.unwrap())
+                .collect();
+            values.iter().sum::<f64>() / values.len() as f64
+        })
+        .collect();
+    let interval = row.over_walks("average_final_iou").unwrap();
+    assert_eq!(interval.n, 2);
+    assert!((interval.mean - (per_walk[0] + per_walk[1]) / 2.0).abs() < 1e-12);
+    assert!(interval.low <= interval.mean && interval.high >= interval.mean);
+    assert_eq!(row.worst_walk().unwrap().1, per_walk[0].min(per_walk[1]));
+    // The other variant against the reference, over its 4 matched runs.
+    let paired = summary.paired.iter().find(|c| c.metric == "average_final_iou").unwrap();
+    assert_eq!((paired.variant.as_str(), paired.pairs, paired.walks), ("wvn-fifo-3", 4, 2));
+    assert!(paired.bootstrap_low <= paired.mean_difference && paired.mean_difference <= paired.bootstrap_high);
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for section in [
+        "## Over walks",
+        "## Paired comparisons with `wvn-fifo`",
+        "## Targets",
+        "| wvn-fifo-3 | average_final_iou | 4 |",
+    ] {
+        assert!(report.contains(section), "{section}: {report}");
+    }
+    let runs_csv = std::fs::read_to_string(out.join("runs.csv")).unwrap();
+    assert!(runs_csv.lines().any(|l| l.starts_with("wvn-fifo,base,0,validation-2,")), "{runs_csv}");
+}
+
+#[test]
+fn every_shipped_ablation_file_plans() {
+    let dir = tempfile::tempdir().unwrap();
+    for entry in std::fs::read_dir(repo_file("ablations")).unwrap() {
+        let path = entry.unwrap().path();
+        let config = AblationConfig::from_file(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let runs = plan(&config, &repo_file("ablations"), dir.path()).unwrap();
+        assert!(!runs.is_empty(), "{}", path.display());
+    }
+    // The benchmark: 6 variants × 3 seeds × 5 test walks, compared with imost-embedded.
+    let benchmark = AblationConfig::from_file(&repo_file("ablations/benchmark.toml")).unwrap();
+    assert_eq!(benchmark.walk_names(), ["test-0", "test-1", "test-2", "test-3", "test-4"]);
+    assert_eq!(plan(&benchmark, &repo_file("ablations"), dir.path()).unwrap().len(), 90);
+    assert_eq!(benchmark.reference.as_deref(), Some("imost-embedded"));
 }

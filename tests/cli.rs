@@ -205,18 +205,18 @@ fn ablate_runs_an_ablation_file_and_refuses_bad_options() {
     assert!(message.contains("holds a walk rendered with other settings"), "{message}");
 }
 
-/// The real recordings in `../shared/data/`; the test fails saying so when they are missing.
-fn shared_data(name: &str) -> std::path::PathBuf {
-    let path = repo_file("../shared/data").join(name);
-    assert!(path.is_file(), "{} is missing: this test reads the real recordings in ../shared/data/", path.display());
-    path
+/// A real recording fetched by `cargo xtask fetch-samples`; the test fails naming that
+/// command when it is missing.
+fn sample(sample: &imost_import::samples::Sample) -> std::path::PathBuf {
+    imost_import::samples::path(sample).unwrap_or_else(|e| panic!("{e}"))
 }
 
 #[test]
+#[ignore = "needs `cargo xtask fetch-samples`"]
 fn both_real_bags_import_into_walks_that_run() {
     let dir = tempfile::tempdir().unwrap();
     let t265 = dir.path().join("t265");
-    let bag = shared_data("t265_locoffice_odometry_fisheye.bag");
+    let bag = sample(&imost_import::samples::T265_BAG);
     let config = repo_file("configs/import/t265-locoffice.toml");
     let output = imost(&[
         "import",
@@ -232,7 +232,7 @@ fn both_real_bags_import_into_walks_that_run() {
     // The road bag has no poses: a straight drive at 10 m/s as a TUM file, the calibration
     // YAML given by flag.
     let road = dir.path().join("road");
-    let bag = shared_data("utbm_road_stereo_bgr8.bag");
+    let bag = sample(&imost_import::samples::UTBM_BAG);
     let listing = imost(&["import", bag.to_str().unwrap(), "--list"]);
     let listing = String::from_utf8_lossy(&listing.stdout);
     assert!(listing.contains("/BB2_9211442/left/image_raw") && listing.contains("sensor_msgs/Image"), "{listing}");
@@ -240,7 +240,7 @@ fn both_real_bags_import_into_walks_that_run() {
     std::fs::write(dir.path().join("road.toml"), config).unwrap();
     // The bag's clock: 2016; a trajectory over a wide window around it.
     std::fs::write(dir.path().join("utbm-road.tum"), "1.0e9 0 0 0 0 0 0 1\n2.0e9 1.0e10 0 0 0 0 0 1\n").unwrap();
-    let calibration = shared_data("utbm_bb2_left.yaml");
+    let calibration = sample(&imost_import::samples::UTBM_CALIBRATION);
     let road_toml = dir.path().join("road.toml");
     let args = ["import", bag.to_str().unwrap(), "--config", road_toml.to_str().unwrap()];
     let output = imost(

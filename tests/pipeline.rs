@@ -51,6 +51,30 @@ fn same_config_and_walk_give_identical_numbers() {
 }
 
 #[test]
+fn a_walk_that_returns_to_its_first_scene_is_scored_at_each_visit() {
+    let dir = tempfile::tempdir().unwrap();
+    // validation-0 returns to its first scene at the end (every third family walk does).
+    let plan = imost::sim::builtin_walk("validation-0").unwrap().scaled(64, 48, 0.05);
+    let first = plan.scenes[0].0.name.clone();
+    assert_eq!(plan.scenes.last().unwrap().0.name, first);
+    plan.render(&dir.path().join("walk"), None).unwrap();
+    let walk = Walk::open(&dir.path().join("walk")).unwrap();
+    let options = RunOptions { out: dir.path().join("run"), quiet: true, checkpoint_every: None, resume: false };
+    let report = run(&load("configs/wvn-fifo.toml"), &walk, &options).unwrap();
+    let continual = report.continual.unwrap();
+    // One stage per contiguous run of a scene: the first scene twice, first and last.
+    let runs: Vec<String> = plan.scenes.iter().map(|(s, _, _)| s.name.clone()).collect();
+    assert_eq!(continual.stages, runs);
+    assert_eq!(continual.scenes.len(), runs.len() - 1);
+    let [revisit] = &continual.revisits[..] else { panic!("{:?}", continual.revisits) };
+    assert_eq!((revisit.scene.as_str(), revisit.visits.clone()), (first.as_str(), vec![0, runs.len() - 1]));
+    let column = continual.scenes.iter().position(|s| *s == first).unwrap();
+    assert_eq!(revisit.before_return, continual.iou[runs.len() - 2][column]);
+    assert_eq!(revisit.after_return, continual.iou[runs.len() - 1][column]);
+    assert!(std::fs::read_to_string(dir.path().join("run/metrics.json")).unwrap().contains("\"revisits\""));
+}
+
+#[test]
 fn the_refiner_changes_the_prediction_and_nothing_the_learner_sees() {
     let dir = tempfile::tempdir().unwrap();
     let walk = Walk::open(&tiny_walk(dir.path())).unwrap();

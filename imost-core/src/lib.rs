@@ -5,6 +5,7 @@
 //! reverse (checked by `cargo xtask tidy`).
 
 pub mod annotator;
+pub mod cache;
 pub mod config;
 pub mod error;
 pub mod extractor;

@@ -191,6 +191,26 @@ pub struct ContinualMetrics {
     /// Mean over the same scenes of final IoU minus the IoU right after their own stage
     /// (Lopez-Paz & Ranzato 2017); negative is forgetting.
     pub backward_transfer_iou: Option<f64>,
+    /// The scenes the stream comes back to (a stage of their own more than once).
+    #[serde(default)]
+    pub revisits: Vec<Revisit>,
+}
+
+/// A scene the stream returns to: its IoU after its first visit, at its lowest and just
+/// before it comes back, and after the return. What was forgotten between the visits is
+/// `after_first_visit − before_return`; the final IoU hides it, since the return relearns.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Revisit {
+    pub scene: String,
+    /// The stages (indices into `stages`) that are its visits.
+    pub visits: Vec<usize>,
+    pub after_first_visit: Option<f64>,
+    /// The lowest IoU from its first visit up to the stage before its next visit.
+    pub lowest_between: Option<f64>,
+    /// At the stage before its next visit.
+    pub before_return: Option<f64>,
+    /// After its last visit.
+    pub after_return: Option<f64>,
 }
 
 impl ContinualMetrics {
@@ -222,7 +242,25 @@ impl ContinualMetrics {
                 transfers.push(final_iou - learned);
             }
         }
+        let revisits = scenes
+            .iter()
+            .enumerate()
+            .filter_map(|(i, scene)| {
+                let visits: Vec<usize> = (0..stages.len()).filter(|&j| &stages[j] == scene && j < iou.len()).collect();
+                let (&first, &second) = (visits.first()?, visits.get(1)?);
+                let between: Vec<f64> = (first..second).filter_map(|j| iou[j][i]).collect();
+                Some(Revisit {
+                    scene: scene.clone(),
+                    after_first_visit: iou[first][i],
+                    lowest_between: between.iter().copied().reduce(f64::min),
+                    before_return: iou[second - 1][i],
+                    after_return: visits.last().and_then(|&j| iou[j][i]),
+                    visits,
+                })
+            })
+            .collect();
         Self {
+            revisits,
             auroc: matrix(|m| m.auroc),
             f1: matrix(|m| m.f1),
             iou,
@@ -280,6 +318,29 @@ mod tests {
         let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
         let report = ContinualMetrics::new(names(&["a", "b", "c"]), vec![1, 2, 3], names(&["a", "b"]), &rows);
         assert_eq!(report.forgetting_iou, Some(0.0));
+    }
+
+    #[test]
+    fn a_returning_scene_reports_what_was_forgotten_between_its_visits() {
+        // Stages a, b, c, a: a falls to 0.3 while b and c are learned, and is relearned.
+        let rows: Vec<Vec<BinaryMetrics>> = [[0.8, 0.1, 0.0], [0.5, 0.9, 0.2], [0.3, 0.6, 0.9], [0.85, 0.6, 0.8]]
+            .iter()
+            .map(|row| row.iter().map(|&v| with_iou(v)).collect())
+            .collect();
+        let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let report =
+            ContinualMetrics::new(names(&["a", "b", "c", "a"]), vec![3, 6, 9, 12], names(&["a", "b", "c"]), &rows);
+        assert_eq!(report.revisits.len(), 1);
+        let a = &report.revisits[0];
+        assert_eq!((a.scene.as_str(), a.visits.clone()), ("a", vec![0, 3]));
+        assert_eq!(
+            (a.after_first_visit, a.lowest_between, a.before_return, a.after_return),
+            (Some(0.8), Some(0.3), Some(0.3), Some(0.85))
+        );
+        // The final row is after the return, so a's drop from its best (0.8) to its final
+        // (0.85) is −0.05: the final-row definition hides the fall to 0.3.
+        let close = |got: Option<f64>, want: f64| got.is_some_and(|g| (g - want).abs() < 1e-12);
+        assert!(close(report.forgetting_iou, (-0.05 + 0.3 + 0.1) / 3.0), "{:?}", report.forgetting_iou);
     }
 
     use Label::{NotTraversable as N, Traversable as T, Unknown as U};

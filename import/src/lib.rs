@@ -11,6 +11,7 @@ pub mod messages;
 pub mod pixels;
 pub mod poses;
 pub mod recording;
+pub mod samples;
 pub mod spec;
 pub mod wire;
 

@@ -1,6 +1,6 @@
-//! Imports of the real recordings in `../shared/data/` (a T265 bag with odometry and
-//! fisheye images, a road bag with bgr8 stereo images and a calibration YAML). They
-//! need that folder; each test fails saying so when it is missing.
+//! Imports of the real recordings (a T265 bag with odometry and fisheye images, a road
+//! bag with bgr8 stereo images and a calibration YAML) that `cargo xtask fetch-samples`
+//! puts in the cache; ignored until then (CI fetches them and runs these).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -9,13 +9,13 @@ use std::path::{Path, PathBuf};
 use imost_core::walk::Walk;
 use imost_import::messages::RawImage;
 use imost_import::recording::for_each_message;
+use imost_import::samples::{self, Sample};
 use imost_import::wire::WireReader;
 use imost_import::{ImportSpec, import};
 
-fn shared(name: &str) -> PathBuf {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data").join(name);
-    assert!(path.is_file(), "{} is missing: these tests read the real recordings in ../shared/data/", path.display());
-    path
+/// A fetched sample's path; the test fails naming the fetch command when it is missing.
+fn sample(sample: &Sample) -> PathBuf {
+    samples::path(sample).unwrap_or_else(|e| panic!("{e}"))
 }
 
 fn repo(path: &str) -> PathBuf {
@@ -37,8 +37,9 @@ fn image_stamps(recording: &Path, topic: &str) -> Vec<i64> {
 }
 
 #[test]
+#[ignore = "needs `cargo xtask fetch-samples`"]
 fn the_t265_bag_imports_with_odometry_interpolated_at_image_stamps() {
-    let bag = shared("t265_locoffice_odometry_fisheye.bag");
+    let bag = sample(&samples::T265_BAG);
     let dir = tempfile::tempdir().unwrap();
     let spec = ImportSpec::from_file(&repo("configs/import/t265-locoffice.toml")).unwrap();
     let report = import(&bag, &dir.path().join("walk"), &spec).unwrap();
@@ -67,8 +68,9 @@ fn the_t265_bag_imports_with_odometry_interpolated_at_image_stamps() {
 }
 
 #[test]
+#[ignore = "needs `cargo xtask fetch-samples`"]
 fn the_road_bag_imports_undistorted_with_a_tum_trajectory() {
-    let bag = shared("utbm_road_stereo_bgr8.bag");
+    let bag = sample(&samples::UTBM_BAG);
     let dir = tempfile::tempdir().unwrap();
     let topic = "/BB2_9211442/left/image_raw";
     let stamps = image_stamps(&bag, topic);
@@ -83,7 +85,7 @@ fn the_road_bag_imports_undistorted_with_a_tum_trajectory() {
         .collect();
     std::fs::write(dir.path().join("utbm-road.tum"), tum).unwrap();
     let mut spec = ImportSpec::from_file(&repo("configs/import/utbm-road.toml")).unwrap();
-    spec.calibration_file = Some(shared("utbm_bb2_left.yaml"));
+    spec.calibration_file = Some(sample(&samples::UTBM_CALIBRATION));
     spec.base_dir = dir.path().to_owned();
     let report = import(&bag, &dir.path().join("walk"), &spec).unwrap();
     assert_eq!((report.images_seen, report.frames_written), (5, 5), "{report}");
@@ -135,8 +137,9 @@ fn the_road_bag_imports_undistorted_with_a_tum_trajectory() {
 }
 
 #[test]
+#[ignore = "needs `cargo xtask fetch-samples`"]
 fn a_missing_topic_names_what_the_recording_holds() {
-    let bag = shared("t265_locoffice_odometry_fisheye.bag");
+    let bag = sample(&samples::T265_BAG);
     let dir = tempfile::tempdir().unwrap();
     let mut spec = ImportSpec::from_file(&repo("configs/import/t265-locoffice.toml")).unwrap();
     spec.image_topic = "/camera/color/image_raw".into();

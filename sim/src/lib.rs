@@ -6,8 +6,9 @@
 //! bushes beside a spline path, its own light and sensor. The robot trots along the
 //! path; the image and the ground truth are rendered from its true pose, `frames.csv`
 //! gets its odometry (optionally drifting). Test frames come from a second pass off the
-//! centre line.
+//! centre line. Walk families ([`family`]) generate such walks from a name and a seed.
 
+pub mod family;
 pub mod library;
 pub mod noise;
 pub mod path;
@@ -41,12 +42,17 @@ pub fn preset(name: &str) -> Result<SceneSpec, String> {
     toml::from_str(text).map_err(|e| format!("preset `{name}`: {e}"))
 }
 
-/// A built-in walk (`five-scenes`), resolved.
+/// A built-in walk, resolved: `five-scenes`, or a member of a walk family
+/// (`validation-<seed>`, `test-<seed>`; see [`family`]).
 pub fn builtin_walk(name: &str) -> imost_core::Result<WalkPlan> {
+    if let Some(plan) = family::family_walk_by_name(name) {
+        return plan;
+    }
     let (_, text) = WALKS.iter().find(|(n, _)| *n == name).ok_or_else(|| {
         imost_core::Error::InvalidInput(format!(
-            "unknown built-in walk `{name}`; built-in walks: {}",
-            WALKS.map(|(n, _)| n).join(", ")
+            "unknown built-in walk `{name}`; built-in walks: {}, and the families' {}",
+            WALKS.map(|(n, _)| n).join(", "),
+            family::FAMILIES.map(|f| format!("{f}-<seed>")).join(", ")
         ))
     })?;
     let file: WalkFile =

@@ -21,14 +21,18 @@ pub fn shipped_texture_bytes(name: &str) -> Option<&'static [u8]> {
 
 const BUILTIN_MATERIALS: &str = include_str!("../materials.toml");
 
-#[derive(Debug, Clone, serde::Deserialize)]
+/// A material as `materials.toml` writes it, or as a generated walk carries it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
-struct MaterialToml {
-    texture: String,
-    dark: [f32; 3],
-    light: [f32; 3],
-    scale_m: f64,
-    traversable: bool,
+pub struct MaterialSpec {
+    /// A shipped photograph, a procedural pattern or a fetched texture's file stem.
+    pub texture: String,
+    /// sRGB at texture value 0 and 1.
+    pub dark: [f32; 3],
+    pub light: [f32; 3],
+    /// One texture width on the ground, metres.
+    pub scale_m: f64,
+    pub traversable: bool,
 }
 
 /// A ground, obstacle or foliage material.
@@ -90,9 +94,25 @@ impl Library {
         Ok(self)
     }
 
+    /// Adds (or replaces) `materials`, made of the built-in textures; `origin` names them
+    /// in errors.
+    pub fn with_materials(mut self, materials: &BTreeMap<String, MaterialSpec>, origin: &str) -> Result<Self> {
+        self.insert(materials.clone(), origin, &BTreeMap::new())?;
+        Ok(self)
+    }
+
     fn add_materials(&mut self, text: &str, origin: &str, extra: &BTreeMap<String, Arc<Texture>>) -> Result<()> {
-        let raw: BTreeMap<String, MaterialToml> =
+        let raw: BTreeMap<String, MaterialSpec> =
             toml::from_str(text).map_err(|e| Error::parse(origin, None, None, e.to_string().trim_end()))?;
+        self.insert(raw, origin, extra)
+    }
+
+    fn insert(
+        &mut self,
+        raw: BTreeMap<String, MaterialSpec>,
+        origin: &str,
+        extra: &BTreeMap<String, Arc<Texture>>,
+    ) -> Result<()> {
         let mut cache: BTreeMap<String, Arc<Texture>> = BTreeMap::new();
         for (name, m) in raw {
             if !(m.scale_m.is_finite() && m.scale_m > 0.0) {

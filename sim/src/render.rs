@@ -62,7 +62,8 @@ fn ground_pass(world: &World, camera: &PinholeCamera, origin: &Point3<f64>, rays
         let distance = t * dir.norm();
         let obliquity = (-dir.z / dir.norm()).max(0.02);
         let footprint_m = distance / camera.fx / obliquity.sqrt();
-        let light = 1.0 + shading * (2.0 * value_noise(hit.x / 7.0, hit.y / 7.0, world.spec.seed ^ 0xabcd) - 1.0);
+        let light = (1.0 + shading * (2.0 * value_noise(hit.x / 7.0, hit.y / 7.0, world.spec.seed ^ 0xabcd) - 1.0))
+            * world.light_at(hit.x, hit.y);
         b.colour[i] = material.colour(hit.x, hit.y, footprint_m).map(|c| c * light);
         b.depth[i] = distance;
         b.label[i] = if material.traversable { Label::Traversable } else { Label::NotTraversable };

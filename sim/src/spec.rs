@@ -99,6 +99,16 @@ fn foliage() -> String {
     "foliage".into()
 }
 
+/// A shadow on the ground (of a hedge, a building, a tree): the light there is
+/// multiplied by `1 − darkness`; the ground truth is unchanged.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ShadowSpec {
+    /// In (0, 1).
+    pub darkness: f32,
+    #[serde(flatten)]
+    pub shape: Shape,
+}
+
 /// One scene: its ground, its path, what stands beside it, its light.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -119,6 +129,9 @@ pub struct SceneSpec {
     pub boxes: Vec<BoxSpec>,
     #[serde(default)]
     pub bushes: Vec<BushSpec>,
+    /// Shadows on the ground: they darken it and change no material.
+    #[serde(default)]
+    pub shadows: Vec<ShadowSpec>,
     /// Varies textures' noise and the bushes between scenes.
     #[serde(default)]
     pub seed: u32,

@@ -163,6 +163,67 @@ pub fn procedural(name: &str) -> Option<Texture> {
                 0.5 + 0.35 * wave + 0.15 * tileable_value_noise(x, y, n, 16, 2, 4)
             })
             .collect(),
+        // Two-tone squares, offset by half a cell so that mirrored repeat continues the
+        // checkerboard across texture edges.
+        "checker" => (0..n * n)
+            .map(|i| {
+                let (x, y) = (i % n, i / n);
+                let cell = n / 4;
+                let parity = ((x + cell / 2) / cell + (y + cell / 2) / cell) % 2;
+                0.2 + 0.6 * parity as f32 + 0.2 * tileable_value_noise(x, y, n, 32, 2, 51)
+            })
+            .collect(),
+        "checker_grout" => (0..n * n)
+            .map(|i| {
+                let (x, y) = (i % n, i / n);
+                let cell = n / 4;
+                let grout = (x + cell / 2) % cell < 2 || (y + cell / 2) % cell < 2;
+                let parity = ((x + cell / 2) / cell + (y + cell / 2) / cell) % 2;
+                if grout { 0.5 } else { 0.1 + 0.8 * parity as f32 + 0.1 * tileable_value_noise(x, y, n, 16, 3, 53) }
+            })
+            .collect(),
+        // Grass blades: fine noise across, stretched four times along.
+        "blades" => (0..n * n)
+            .map(|i| {
+                let (x, y) = (i % n, i / n);
+                0.6 * tileable_value_noise(x, y / 4, n, 64, 2, 41) + 0.4 * tileable_value_noise(x, y, n, 8, 3, 42)
+            })
+            .collect(),
+        // Rounded stones with dark gaps: the distance between the two nearest of 8×8
+        // jittered seeds (a Voronoi border), each stone its own tone.
+        "cobbles" => (0..n * n)
+            .map(|i| {
+                let (x, y) = (i % n, i / n);
+                let cells = 8usize;
+                let size = (n / cells) as f64;
+                let (cx, cy) = (x / (n / cells), y / (n / cells));
+                let (mut f1, mut f2, mut tone) = (f64::INFINITY, f64::INFINITY, 0.0f32);
+                for dy in -1i64..=1 {
+                    for dx in -1i64..=1 {
+                        let (gx, gy) = (cx as i64 + dx, cy as i64 + dy);
+                        let (wx, wy) = (gx.rem_euclid(cells as i64), gy.rem_euclid(cells as i64));
+                        let px = (gx as f64 + 0.2 + 0.6 * f64::from(hash2(wx, wy, 61))) * size;
+                        let py = (gy as f64 + 0.2 + 0.6 * f64::from(hash2(wx, wy, 62))) * size;
+                        let d = (px - x as f64).hypot(py - y as f64);
+                        if d < f1 {
+                            (f2, f1, tone) = (f1, d, hash2(wx, wy, 63));
+                        } else if d < f2 {
+                            f2 = d;
+                        }
+                    }
+                }
+                let border = ((f2 - f1) / 3.0).min(1.0) as f32;
+                border * (0.45 + 0.4 * tone + 0.15 * tileable_value_noise(x, y, n, 32, 2, 64))
+            })
+            .collect(),
+        // Fallen leaves: contrasting blobs over a mottled ground.
+        "leaves" => (0..n * n)
+            .map(|i| {
+                let (x, y) = (i % n, i / n);
+                let blob = ((tileable_value_noise(x, y, n, 24, 3, 77) - 0.5) * 3.0 + 0.5).clamp(0.0, 1.0);
+                0.7 * blob + 0.3 * tileable_value_noise(x, y, n, 6, 2, 78)
+            })
+            .collect(),
         _ => return None,
     };
     let mut base = base;
@@ -171,7 +232,19 @@ pub fn procedural(name: &str) -> Option<Texture> {
 }
 
 /// Names of the procedural textures.
-pub const PROCEDURAL: [&str; 6] = ["carpet", "noise_coarse", "noise_fine", "planks", "ripples", "tiles"];
+pub const PROCEDURAL: [&str; 11] = [
+    "blades",
+    "carpet",
+    "checker",
+    "checker_grout",
+    "cobbles",
+    "leaves",
+    "noise_coarse",
+    "noise_fine",
+    "planks",
+    "ripples",
+    "tiles",
+];
 
 #[cfg(test)]
 mod tests {
@@ -189,6 +262,27 @@ mod tests {
         let near: Vec<f32> = (0..50).map(|i| texture.sample(f64::from(i) * 0.0173, 0.41, 1.0)).collect();
         let spread = near.iter().cloned().fold(f32::MIN, f32::max) - near.iter().cloned().fold(f32::MAX, f32::min);
         assert!(spread > 0.3, "{spread}");
+    }
+
+    #[test]
+    fn every_procedural_texture_spans_its_range_and_the_checker_alternates() {
+        for name in PROCEDURAL {
+            let texture = procedural(name).unwrap();
+            let base = &texture.levels[0];
+            let (lo, hi) = base.iter().fold((f32::MAX, f32::MIN), |(lo, hi), v| (lo.min(*v), hi.max(*v)));
+            assert!(lo < 0.05 && hi > 0.95, "{name}: {lo}..{hi}");
+        }
+        // Cell centres one cell apart differ in tone, also across the mirrored edge.
+        let checker = procedural("checker").unwrap();
+        let at = |u: f64, v: f64| checker.sample(u, v, 1.0);
+        let pairs: [((f64, f64), (f64, f64)); 3] =
+            [((0.25, 0.25), (0.5, 0.25)), ((1.0, 0.5), (1.25, 0.5)), ((0.25, 0.25), (0.5, 0.5))];
+        for (a, b) in pairs {
+            let same_parity = ((a.0 * 4.0 + 0.5).floor() + (a.1 * 4.0 + 0.5).floor()) as i64 % 2
+                == ((b.0 * 4.0 + 0.5).floor() + (b.1 * 4.0 + 0.5).floor()) as i64 % 2;
+            let (va, vb) = (at(a.0, a.1), at(b.0, b.1));
+            assert_eq!((va - vb).abs() < 0.3, same_parity, "{a:?} {va} against {b:?} {vb}");
+        }
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! A whole walk: scenes in sequence, the robot's gait along each path, odometry with
 //! optional drift, and the `imost-walk/1` folder written frame by frame.
 
+use std::collections::BTreeMap;
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 
@@ -11,7 +12,7 @@ use imost_core::{Error, Pose, Result};
 use nalgebra::{Translation3, UnitQuaternion, Vector3};
 use rand::Rng;
 
-use crate::library::Library;
+use crate::library::{Library, MaterialSpec};
 use crate::render::render_frame;
 use crate::spec::{CameraSpec, OdometrySpec, SceneSpec, WalkFile};
 use crate::world::World;
@@ -31,7 +32,12 @@ pub struct WalkPlan {
     pub seed: u32,
     pub camera: CameraSpec,
     pub odometry: OdometrySpec,
+    /// Scenes with their train and test frame counts; a scene may come back (same name),
+    /// usually with no test frames of its own at its return.
     pub scenes: Vec<(SceneSpec, usize, usize)>,
+    /// Materials of the walk's own, added to (or replacing) the built-in ones: a
+    /// generated walk's palette (`family`).
+    pub materials: BTreeMap<String, MaterialSpec>,
 }
 
 impl WalkPlan {
@@ -63,6 +69,7 @@ impl WalkPlan {
             camera: file.camera.clone(),
             odometry: file.odometry.clone(),
             scenes,
+            materials: BTreeMap::new(),
         })
     }
 
@@ -75,12 +82,14 @@ impl WalkPlan {
     }
 
     /// The same walk at another resolution and with frame counts scaled (at least 2
-    /// train and 1 test frame per scene).
+    /// train frames per scene, and 1 test frame where it had any).
     pub fn scaled(mut self, width: u32, height: u32, frames_scale: f64) -> Self {
         self.camera = self.camera.resized(width, height);
         for (_, train, test) in &mut self.scenes {
             *train = ((*train as f64 * frames_scale).round() as usize).max(2);
-            *test = ((*test as f64 * frames_scale).round() as usize).max(1);
+            if *test > 0 {
+                *test = ((*test as f64 * frames_scale).round() as usize).max(1);
+            }
         }
         self
     }
@@ -109,6 +118,9 @@ impl WalkPlan {
         let mut library = Library::builtin()?;
         if let Some(dir) = textures {
             library = library.with_texture_dir(dir)?;
+        }
+        if !self.materials.is_empty() {
+            library = library.with_materials(&self.materials, &format!("walk `{}`", self.name))?;
         }
         let worlds = self
             .scenes

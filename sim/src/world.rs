@@ -7,8 +7,8 @@ use imost_core::init::rng_for;
 use rand::Rng;
 
 use crate::library::{Library, Material};
-use crate::path::PathCurve;
-use crate::spec::{SceneSpec, Shape, Side};
+use crate::path::{PathCoordinates, PathCurve};
+use crate::spec::{SceneSpec, ShadowSpec, Shape, Side};
 
 /// A ground region with its material resolved.
 #[derive(Debug, Clone)]
@@ -44,6 +44,7 @@ pub struct World {
     pub regions: Vec<Region>,
     pub obstacles: Vec<Obstacle>,
     pub bushes: Vec<Bush>,
+    pub shadows: Vec<ShadowSpec>,
 }
 
 impl World {
@@ -101,7 +102,14 @@ impl World {
                 });
             }
         }
-        let world = Self { spec: spec.clone(), path, ground, regions, obstacles, bushes };
+        if let Some(i) = spec.shadows.iter().position(|s| !(s.darkness > 0.0 && s.darkness < 1.0)) {
+            return Err(format!(
+                "scene `{scene}`, shadows[{i}]: darkness must lie in (0, 1), found {}",
+                spec.shadows[i].darkness
+            ));
+        }
+        let shadows = spec.shadows.clone();
+        let world = Self { spec: spec.clone(), path, ground, regions, obstacles, bushes, shadows };
         world.check_traversable_materials_are_walked()?;
         Ok(world)
     }
@@ -111,26 +119,39 @@ impl World {
         let mut coordinates = None;
         let mut material = &self.ground;
         for region in &self.regions {
-            let inside = match &region.shape {
-                Shape::Path { width_m, along_m } => {
-                    let c = *coordinates.get_or_insert_with(|| self.path.coordinates(x, y));
-                    c.lateral_m.abs() <= 0.5 * width_m && along_m.is_none_or(|[a, b]| c.along_m >= a && c.along_m <= b)
-                }
-                Shape::Side { side, beyond_m } => {
-                    let c = *coordinates.get_or_insert_with(|| self.path.coordinates(x, y));
-                    match side {
-                        Side::Left => c.lateral_m > *beyond_m,
-                        Side::Right => c.lateral_m < -beyond_m,
-                    }
-                }
-                Shape::Circle { centre, radius_m } => (x - centre[0]).hypot(y - centre[1]) <= *radius_m,
-                Shape::Polygon { points } => point_in_polygon(points, x, y),
-            };
-            if inside {
+            if self.covers(&region.shape, x, y, &mut coordinates) {
                 material = &region.material;
             }
         }
         material
+    }
+
+    /// The share of light reaching the ground at (x, y): 1 outside every shadow.
+    pub fn light_at(&self, x: f64, y: f64) -> f32 {
+        let mut coordinates = None;
+        self.shadows
+            .iter()
+            .filter(|shadow| self.covers(&shadow.shape, x, y, &mut coordinates))
+            .fold(1.0, |light, shadow| light * (1.0 - shadow.darkness))
+    }
+
+    /// Whether `shape` covers (x, y); the path coordinates are computed once, when needed.
+    fn covers(&self, shape: &Shape, x: f64, y: f64, coordinates: &mut Option<PathCoordinates>) -> bool {
+        match shape {
+            Shape::Path { width_m, along_m } => {
+                let c = *coordinates.get_or_insert_with(|| self.path.coordinates(x, y));
+                c.lateral_m.abs() <= 0.5 * width_m && along_m.is_none_or(|[a, b]| c.along_m >= a && c.along_m <= b)
+            }
+            Shape::Side { side, beyond_m } => {
+                let c = *coordinates.get_or_insert_with(|| self.path.coordinates(x, y));
+                match side {
+                    Side::Left => c.lateral_m > *beyond_m,
+                    Side::Right => c.lateral_m < -beyond_m,
+                }
+            }
+            Shape::Circle { centre, radius_m } => (x - centre[0]).hypot(y - centre[1]) <= *radius_m,
+            Shape::Polygon { points } => point_in_polygon(points, x, y),
+        }
     }
 
     /// Every traversable ground material visible near the path must be stepped on by the

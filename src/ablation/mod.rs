@@ -1,15 +1,18 @@
-//! Ablations from configuration alone: every variant × sweep point × seed of an
-//! ablation file on one walk, run in parallel, resumable, and summarised as the paper's
-//! tables and figures (Sec. IV, Studies 3 and 4) in a results folder.
+//! Ablations from configuration alone: every variant × sweep point × seed × walk of an
+//! ablation file, run in parallel, resumable, and summarised as the paper's tables and
+//! figures (Sec. IV, Studies 3 and 4) in a results folder. On a walk family
+//! (`[walk] family = "test"`) the report adds each variant's 95 % interval over walks
+//! and its paired comparison with the reference variant (`stats`).
 //!
-//! An ablation file names the walk, the seeds, the variants (the TOML files of
-//! `configs/`) and the sweeps (one key of one variant over a list of values):
+//! An ablation file names the walk (or a family and its walks' seeds), the seeds, the
+//! variants (the TOML files of `configs/`) and the sweeps (one key of one variant over a
+//! list of values):
 //!
 //! ```toml
 //! name = "paper"
 //! seeds = [0, 1, 2]
 //! [walk]
-//! builtin = "five-scenes"        # or path = "walks/mine"
+//! builtin = "five-scenes"        # or path = "walks/mine", or family = "test"
 //! [[variant]]
 //! config = "../configs/imost-embedded.toml"
 //! [[sweep]]
@@ -22,6 +25,7 @@
 //! a run whose folder already holds the same config and a `metrics.json` is not redone.
 
 mod plots;
+pub mod stats;
 mod summary;
 
 use std::path::{Path, PathBuf};
@@ -52,6 +56,9 @@ pub struct AblationConfig {
     pub variants: Vec<VariantEntry>,
     #[serde(default, rename = "sweep")]
     pub sweeps: Vec<Sweep>,
+    /// The variant every other is compared with, pair by pair (same walk and seed).
+    /// Default: the first variant.
+    pub reference: Option<String>,
 }
 
 fn default_seeds() -> Vec<u64> {
@@ -67,6 +74,12 @@ pub struct WalkSource {
     pub builtin: Option<String>,
     /// A walk folder (imost-walk/1), relative to the ablation file.
     pub path: Option<PathBuf>,
+    /// A walk family (`validation` or `test`, `imost sim`): every run on each of the
+    /// family's walks `family_seeds`, each rendered once into `walks/` of the results.
+    pub family: Option<String>,
+    /// The family's walks. Default [0, 1, 2, 3, 4].
+    #[serde(default = "default_family_seeds")]
+    pub family_seeds: Vec<u32>,
     /// Render size of a built-in walk. Default 320×240.
     #[serde(default = "default_width")]
     pub width: u32,
@@ -81,6 +94,9 @@ pub struct WalkSource {
     pub full_frames_scale: f64,
 }
 
+fn default_family_seeds() -> Vec<u32> {
+    vec![0, 1, 2, 3, 4]
+}
 fn default_width() -> u32 {
     320
 }
@@ -133,10 +149,23 @@ impl AblationConfig {
         if config.variants.is_empty() {
             return Err(ConfigError::invalid("variant", "give at least one [[variant]]").from_origin(&origin).into());
         }
-        match (&config.walk.builtin, &config.walk.path) {
-            (Some(_), None) | (None, Some(_)) => {}
-            _ => {
-                return Err(ConfigError::invalid("walk", "give exactly one of `builtin` and `path`")
+        let walk = &config.walk;
+        if [walk.builtin.is_some(), walk.path.is_some(), walk.family.is_some()].iter().filter(|g| **g).count() != 1 {
+            return Err(ConfigError::invalid("walk", "give exactly one of `builtin`, `path` and `family`")
+                .from_origin(&origin)
+                .into());
+        }
+        if let Some(family) = &walk.family {
+            if !imost_sim::family::FAMILIES.contains(&family.as_str()) {
+                return Err(ConfigError::invalid(
+                    "walk.family",
+                    format!("unknown family `{family}`; families: {}", imost_sim::family::FAMILIES.join(", ")),
+                )
+                .from_origin(&origin)
+                .into());
+            }
+            if walk.family_seeds.is_empty() {
+                return Err(ConfigError::invalid("walk.family_seeds", "give at least one walk")
                     .from_origin(&origin)
                     .into());
             }
@@ -151,6 +180,16 @@ impl AblationConfig {
             }
         }
         Ok(config)
+    }
+
+    /// The walks every run is repeated on: the family's members, or the one walk.
+    pub fn walk_names(&self) -> Vec<String> {
+        let walk = &self.walk;
+        match (&walk.family, &walk.builtin, &walk.path) {
+            (Some(family), _, _) => walk.family_seeds.iter().map(|seed| format!("{family}-{seed}")).collect(),
+            (None, Some(name), _) => vec![name.clone()],
+            (None, None, path) => vec![path.as_ref().map(|p| p.display().to_string()).unwrap_or_default()],
+        }
     }
 }
 
@@ -175,6 +214,9 @@ pub struct PlannedRun {
     /// The swept key and its value as a number, for plots against it.
     pub sweep: Option<(String, f64)>,
     pub seed: u64,
+    /// The walk, by its index in [`AblationConfig::walk_names`], and its name.
+    pub walk: usize,
+    pub walk_name: String,
     /// The resolved pipeline config.
     pub config_text: String,
     /// The run's folder inside the results folder.
@@ -190,9 +232,10 @@ pub struct FinishedRun {
 }
 
 /// Expands the ablation into runs, in a fixed order (variants in file order, then their
-/// sweep points, then seeds). Every resolved config is parsed and built here, so a bad
-/// key fails before any run starts.
+/// sweep points, then seeds, then walks). Every resolved config is parsed and built here,
+/// so a bad key fails before any run starts.
 pub fn plan(config: &AblationConfig, ablation_dir: &Path, out: &Path) -> Result<Vec<PlannedRun>> {
+    let walk_names = config.walk_names();
     let mut runs = Vec::new();
     let mut labels = Vec::new();
     for variant in &config.variants {
@@ -229,23 +272,39 @@ pub fn plan(config: &AblationConfig, ablation_dir: &Path, out: &Path) -> Result<
                 PipelineConfig::from_toml(&config_text, &run_origin)?
                     .build()
                     .map_err(|e| e.from_origin(&run_origin))?;
-                // A sweep value equal to the base config is the same run: share its folder.
-                let dir = match runs.iter().find(|r: &&PlannedRun| r.config_text == config_text) {
-                    Some(same) => same.dir.clone(),
-                    None => {
-                        out.join("runs").join(file_part(&label)).join(file_part(&point)).join(format!("seed-{seed}"))
-                    }
-                };
-                runs.push(PlannedRun {
-                    variant: label.clone(),
-                    point: point.clone(),
-                    sweep: sweep.clone(),
-                    seed,
-                    config_text,
-                    dir,
-                });
+                for (walk, walk_name) in walk_names.iter().enumerate() {
+                    // A sweep value equal to the base config is the same run: share its folder.
+                    let same = |r: &&PlannedRun| r.config_text == config_text && r.walk == walk;
+                    let dir = match runs.iter().find(same) {
+                        Some(same) => same.dir.clone(),
+                        None => {
+                            // One walk keeps the layout of single-walk results folders.
+                            let runs_dir = match walk_names.len() {
+                                1 => out.join("runs"),
+                                _ => out.join("runs").join(file_part(walk_name)),
+                            };
+                            runs_dir.join(file_part(&label)).join(file_part(&point)).join(format!("seed-{seed}"))
+                        }
+                    };
+                    runs.push(PlannedRun {
+                        variant: label.clone(),
+                        point: point.clone(),
+                        sweep: sweep.clone(),
+                        seed,
+                        walk,
+                        walk_name: walk_name.clone(),
+                        config_text: config_text.clone(),
+                        dir,
+                    });
+                }
             }
         }
+    }
+    if let Some(reference) = config.reference.as_ref().filter(|r| !labels.contains(r)) {
+        return Err(Error::InvalidInput(format!(
+            "`reference` names the variant `{reference}`, which is not in the ablation; variants: {}",
+            labels.join(", ")
+        )));
     }
     for sweep in &config.sweeps {
         if !labels.contains(&sweep.variant) {
@@ -301,28 +360,42 @@ pub fn ablate(ablation_file: &Path, options: &AblationOptions) -> Result<Ablatio
     let config = AblationConfig::from_file(ablation_file)?;
     let dir = ablation_file.parent().unwrap_or_else(|| Path::new("."));
     std::fs::create_dir_all(&options.out).map_err(|e| Error::io(&options.out, e))?;
-    let walk_dir = prepare_walk(&config.walk, dir, &options.out, options.full)?;
-    let walk = Walk::open(&walk_dir)?;
     let planned = plan(&config, dir, &options.out)?;
-    let finished = execute(&walk, planned, options)?;
-    let summary = Summary::new(&config, &walk, &finished, options);
+    let walks = prepare_walks(&config, dir, &options.out, options.full)?
+        .iter()
+        .map(|walk_dir| Walk::open(walk_dir))
+        .collect::<Result<Vec<_>>>()?;
+    let finished = execute(&walks, planned, options)?;
+    let summary = Summary::new(&config, &walks, &finished, options);
     summary.write(&options.out, &finished)?;
     plots::write_all(&options.out, &summary, &finished)?;
     Ok(AblationOutcome { summary, runs: finished })
 }
 
-/// The walk's folder: the given one, or a built-in walk rendered into `out/walk` (once;
-/// a folder rendered with other settings is an error, never overwritten).
-fn prepare_walk(source: &WalkSource, ablation_dir: &Path, out: &Path, full: bool) -> Result<PathBuf> {
+/// The walks' folders, in [`AblationConfig::walk_names`] order: the given one, or the
+/// built-in walk rendered into `out/walk`, or the family's walks into `out/walks/<name>`.
+fn prepare_walks(config: &AblationConfig, ablation_dir: &Path, out: &Path, full: bool) -> Result<Vec<PathBuf>> {
+    let source = &config.walk;
     if let Some(path) = &source.path {
-        return Ok(ablation_dir.join(path));
+        return Ok(vec![ablation_dir.join(path)]);
+    }
+    if source.family.is_some() {
+        let folder = out.join("walks");
+        std::fs::create_dir_all(&folder).map_err(|e| Error::io(&folder, e))?;
+        return config.walk_names().iter().map(|name| render_walk(source, name, &folder.join(name), full)).collect();
     }
     let name = source.builtin.as_deref().unwrap_or_default();
+    Ok(vec![render_walk(source, name, &out.join("walk"), full)?])
+}
+
+/// The built-in walk `name` rendered into `walk_dir` (once; a folder rendered with other
+/// settings is an error, never overwritten).
+fn render_walk(source: &WalkSource, name: &str, walk_dir: &Path, full: bool) -> Result<PathBuf> {
     let scale = if full { source.full_frames_scale } else { source.frames_scale };
     let stamp =
         format!("builtin = {name:?}\nwidth = {}\nheight = {}\nframes_scale = {scale}\n", source.width, source.height);
-    let walk_dir = out.join("walk");
-    let stamp_path = out.join("walk.stamp.toml");
+    let walk_dir = walk_dir.to_owned();
+    let stamp_path = walk_dir.with_extension("stamp.toml");
     if walk_dir.join("walk.toml").is_file() {
         let found = std::fs::read_to_string(&stamp_path).unwrap_or_default();
         if found == stamp {
@@ -334,7 +407,7 @@ fn prepare_walk(source: &WalkSource, ablation_dir: &Path, out: &Path, full: bool
             stamp_path.display()
         )));
     }
-    let staging = out.join(".walk.rendering");
+    let staging = walk_dir.with_extension("rendering");
     if staging.exists() {
         std::fs::remove_dir_all(&staging).map_err(|e| Error::io(&staging, e))?;
     }
@@ -347,7 +420,7 @@ fn prepare_walk(source: &WalkSource, ablation_dir: &Path, out: &Path, full: bool
 /// Runs what is not yet done, `options.jobs` at a time, and returns every run in plan
 /// order. A failing run does not stop the others; the first failure is returned after
 /// all have finished, and every finished run stays on disk.
-fn execute(walk: &Walk, planned: Vec<PlannedRun>, options: &AblationOptions) -> Result<Vec<FinishedRun>> {
+fn execute(walks: &[Walk], planned: Vec<PlannedRun>, options: &AblationOptions) -> Result<Vec<FinishedRun>> {
     let slots: Vec<Mutex<Option<Result<FinishedRun>>>> = planned.iter().map(|_| Mutex::new(None)).collect();
     let mut pending = Vec::new();
     for (i, plan) in planned.iter().enumerate() {
@@ -372,8 +445,11 @@ fn execute(walk: &Walk, planned: Vec<PlannedRun>, options: &AblationOptions) -> 
             scope.spawn(|| {
                 while let Some(&i) = pending.get(next.fetch_add(1, Ordering::SeqCst)) {
                     let plan = &planned[i];
-                    let outcome =
-                        run_one(walk, plan).map(|report| FinishedRun { plan: plan.clone(), report, reused: false });
+                    let outcome = run_one(&walks[plan.walk], plan).map(|report| FinishedRun {
+                        plan: plan.clone(),
+                        report,
+                        reused: false,
+                    });
                     *lock(&slots[i]) = Some(outcome);
                     bar.inc(1);
                 }
@@ -397,8 +473,8 @@ fn execute(walk: &Walk, planned: Vec<PlannedRun>, options: &AblationOptions) -> 
             Some(Ok(run)) => finished.push(run),
             Some(Err(error)) => {
                 first_error.get_or_insert(Error::InvalidInput(format!(
-                    "run {} / {} / seed {} failed: {error}",
-                    plan.variant, plan.point, plan.seed
+                    "run {} / {} / seed {} / walk {} failed: {error}",
+                    plan.variant, plan.point, plan.seed, plan.walk_name
                 )));
             }
             None => {}

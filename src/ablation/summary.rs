@@ -1,5 +1,7 @@
-//! The ablation's numbers: mean ± std over seeds per variant and sweep point, written
-//! as `report.md` (the paper's Table III layout plus the continual columns), CSV and JSON.
+//! The ablation's numbers: mean ± std over runs (seeds, and walks) per variant and sweep
+//! point, written as `report.md` (the paper's Table III layout plus the continual
+//! columns), CSV and JSON; on several walks also each variant's 95 % interval over walks,
+//! its worst walk, and its paired comparison with the reference variant.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -7,6 +9,7 @@ use std::path::Path;
 use imost_core::walk::Walk;
 use imost_core::{Error, Result};
 
+use super::stats::{Interval, Pair, PairedComparison};
 use super::{AblationConfig, AblationOptions, FinishedRun};
 use crate::report::{RunReport, write_atomically};
 
@@ -20,7 +23,7 @@ pub struct Metric {
 }
 
 /// The report's columns, in order.
-pub const METRICS: [Metric; 14] = [
+pub const METRICS: [Metric; 15] = [
     Metric { name: "auroc", header: "AUROC↑", decimals: 4, value: |r| r.overall.auroc },
     Metric { name: "beta", header: "β↓", decimals: 4, value: |r| r.overall.beta },
     Metric { name: "f1", header: "F1↑", decimals: 4, value: |r| r.overall.f1 },
@@ -44,6 +47,12 @@ pub const METRICS: [Metric; 14] = [
         header: "BWT↑",
         decimals: 4,
         value: |r| r.continual.as_ref().and_then(|c| c.backward_transfer_iou),
+    },
+    Metric {
+        name: "annotation_iou",
+        header: "annotation IoU↑",
+        decimals: 4,
+        value: |r| r.annotation.as_ref().and_then(|a| a.iou),
     },
     Metric { name: "clusters", header: "clusters", decimals: 1, value: |r| Some(r.memory.clusters.len() as f64) },
     Metric { name: "nodes", header: "nodes", decimals: 1, value: |r| Some(r.memory.nodes as f64) },
@@ -78,7 +87,10 @@ impl MeanStd {
     }
 }
 
-/// One variant at one sweep point, over its seeds.
+/// The metrics reported over walks and compared pair by pair.
+pub const OVER_WALKS: [&str; 4] = ["average_final_iou", "forgetting_iou", "iou", "annotation_iou"];
+
+/// One variant at one sweep point, over its seeds (and walks).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SummaryRow {
     pub variant: String,
@@ -92,21 +104,45 @@ pub struct SummaryRow {
     pub scenes: Vec<String>,
     /// Stages (rows) of the accuracy matrix.
     pub stages: Vec<String>,
-    /// Mean over seeds of the IoU accuracy matrix.
+    /// Mean over seeds of the IoU accuracy matrix (on the first walk).
     pub iou_matrix: Vec<Vec<Option<f64>>>,
+    /// On several walks: per [`OVER_WALKS`] metric, the 95 % interval over walks of the
+    /// per-walk means over seeds.
+    #[serde(default)]
+    pub over_walks: Vec<(String, Option<Interval>)>,
+    /// On several walks: each walk's mean over seeds of the average final IoU.
+    #[serde(default)]
+    pub per_walk: Vec<(String, Option<f64>)>,
 }
 
 impl SummaryRow {
     pub fn metric(&self, name: &str) -> Option<MeanStd> {
         self.metrics.iter().find(|(n, _)| n == name).and_then(|(_, m)| *m)
     }
+
+    pub fn over_walks(&self, name: &str) -> Option<Interval> {
+        self.over_walks.iter().find(|(n, _)| n == name).and_then(|(_, m)| *m)
+    }
+
+    /// The walk with the lowest average final IoU.
+    pub fn worst_walk(&self) -> Option<(&str, f64)> {
+        self.per_walk.iter().filter_map(|(w, v)| v.map(|v| (w.as_str(), v))).min_by(|a, b| a.1.total_cmp(&b.1))
+    }
+}
+
+fn metric(name: &str) -> Option<&'static Metric> {
+    METRICS.iter().find(|m| m.name == name)
 }
 
 /// Everything `report.md` and `summary.csv` hold.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Summary {
     pub ablation: String,
+    /// The walk's name, or the walks' names joined.
     pub walk: String,
+    /// Every walk the runs were repeated on.
+    #[serde(default)]
+    pub walks: Vec<String>,
     pub train_frames: usize,
     pub test_frames: usize,
     pub width: u32,
@@ -115,10 +151,18 @@ pub struct Summary {
     /// Runs at once while measuring (frames per second depend on it).
     pub jobs: usize,
     pub rows: Vec<SummaryRow>,
+    /// The variant the others are compared with.
+    #[serde(default)]
+    pub reference: Option<String>,
+    /// Every other base variant against the reference, on each [`OVER_WALKS`] metric,
+    /// over the runs they share (same walk and seed).
+    #[serde(default)]
+    pub paired: Vec<PairedComparison>,
 }
 
 impl Summary {
-    pub fn new(config: &AblationConfig, walk: &Walk, runs: &[FinishedRun], options: &AblationOptions) -> Self {
+    pub fn new(config: &AblationConfig, walks: &[Walk], runs: &[FinishedRun], options: &AblationOptions) -> Self {
+        let walk_names: Vec<String> = walks.iter().map(|w| w.meta.name.clone()).collect();
         let mut rows: Vec<SummaryRow> = Vec::new();
         for run in runs {
             if rows.iter().any(|r| r.variant == run.plan.variant && r.point == run.plan.point) {
@@ -133,7 +177,9 @@ impl Summary {
                     (m.name.to_owned(), MeanStd::of(&values))
                 })
                 .collect();
-            let continual: Vec<_> = group.iter().filter_map(|r| r.report.continual.as_ref()).collect();
+            // Scenes differ between walks: the matrix is the first walk's.
+            let continual: Vec<_> =
+                group.iter().filter(|r| r.plan.walk == 0).filter_map(|r| r.report.continual.as_ref()).collect();
             let (scenes, stages, iou_matrix) = match continual.first() {
                 Some(first) => {
                     let matrix = (0..first.iou.len())
@@ -153,27 +199,67 @@ impl Summary {
                 }
                 None => (Vec::new(), Vec::new(), Vec::new()),
             };
+            let (over_walks, per_walk) = if walks.len() > 1 {
+                let per_walk_means = |name: &str| -> Vec<(String, Option<f64>)> {
+                    let Some(m) = metric(name) else { return Vec::new() };
+                    walk_names
+                        .iter()
+                        .enumerate()
+                        .map(|(w, walk)| {
+                            let values: Vec<f64> = group
+                                .iter()
+                                .filter(|r| r.plan.walk == w)
+                                .filter_map(|r| (m.value)(&r.report))
+                                .collect();
+                            (walk.clone(), MeanStd::of(&values).map(|v| v.mean))
+                        })
+                        .collect()
+                };
+                let over = OVER_WALKS
+                    .iter()
+                    .map(|name| {
+                        let means: Vec<f64> = per_walk_means(name).into_iter().filter_map(|(_, v)| v).collect();
+                        ((*name).to_owned(), Interval::of(&means))
+                    })
+                    .collect();
+                (over, per_walk_means("average_final_iou"))
+            } else {
+                (Vec::new(), Vec::new())
+            };
+            let mut seeds: Vec<u64> = group.iter().map(|r| r.plan.seed).collect();
+            seeds.dedup();
             rows.push(SummaryRow {
                 variant: run.plan.variant.clone(),
                 point: run.plan.point.clone(),
                 sweep: run.plan.sweep.clone(),
-                seeds: group.iter().map(|r| r.plan.seed).collect(),
+                seeds,
                 metrics,
                 scenes,
                 stages,
                 iou_matrix,
+                over_walks,
+                per_walk,
             });
         }
+        let reference = config
+            .reference
+            .clone()
+            .or_else(|| runs.iter().find(|r| r.plan.point == "base").map(|r| r.plan.variant.clone()));
+        let paired = reference.as_deref().map_or_else(Vec::new, |reference| paired_comparisons(runs, reference));
+        let first = &walks[0];
         Self {
             ablation: config.name.clone(),
-            walk: walk.meta.name.clone(),
-            train_frames: walk.train_frames().count(),
-            test_frames: walk.test_frames().count(),
-            width: walk.meta.camera.width,
-            height: walk.meta.camera.height,
+            walk: walk_names.join(", "),
+            walks: walk_names.clone(),
+            train_frames: walks.iter().map(|w| w.train_frames().count()).sum(),
+            test_frames: walks.iter().map(|w| w.test_frames().count()).sum(),
+            width: first.meta.camera.width,
+            height: first.meta.camera.height,
             seeds: config.seeds.clone(),
             jobs: options.jobs,
             rows,
+            reference,
+            paired,
         }
     }
 
@@ -189,6 +275,7 @@ impl Summary {
                     "variant": r.plan.variant,
                     "point": r.plan.point,
                     "seed": r.plan.seed,
+                    "walk": r.plan.walk_name,
                     "dir": r.plan.dir,
                     "report": r.report,
                 })
@@ -216,8 +303,20 @@ impl Summary {
              of each scene). Frames per second are of the whole online loop, with {} run(s) at once.\n",
             self.walk, self.width, self.height, self.train_frames, self.test_frames, self.seeds, self.jobs
         );
+        if self.walks.len() > 1 {
+            let _ = writeln!(
+                out,
+                "{} walks ({}): the tables below pool every run (walks × seeds); the interval columns \
+                 are over walks, of each walk's mean over seeds.\n",
+                self.walks.len(),
+                self.walks.join(", ")
+            );
+        }
         let _ = writeln!(out, "## Variants\n");
         self.table(&mut out, self.base_rows().collect(), |r| r.variant.clone());
+        if self.walks.len() > 1 {
+            self.over_walks_markdown(&mut out);
+        }
         let swept: Vec<&String> = {
             let mut keys: Vec<&String> = self.rows.iter().filter_map(|r| r.sweep.as_ref().map(|(k, _)| k)).collect();
             keys.dedup();
@@ -230,7 +329,8 @@ impl Summary {
             self.table(&mut out, rows, |r| format!("{} {}", r.variant, r.point));
             let _ = writeln!(out, "\n![IoU and clusters against {key}](plots/sweep-{}.png)", super::file_part(key));
         }
-        let _ = writeln!(out, "\n## Accuracy matrices (IoU, mean over seeds)\n");
+        let on = if self.walks.len() > 1 { format!(" on walk `{}`", self.walks[0]) } else { String::new() };
+        let _ = writeln!(out, "\n## Accuracy matrices (IoU, mean over seeds{on})\n");
         for row in self.base_rows() {
             if row.iou_matrix.is_empty() {
                 continue;
@@ -261,6 +361,116 @@ impl Summary {
         out
     }
 
+    /// The intervals over walks, each variant's walks, the paired comparisons and the
+    /// targets.
+    fn over_walks_markdown(&self, out: &mut String) {
+        let interval = |i: Option<Interval>| {
+            i.map_or("–".to_owned(), |i| format!("{:.3} [{:.3}, {:.3}]", i.mean, i.low, i.high))
+        };
+        let _ = writeln!(out, "\n## Over walks (mean [95 % interval], n = {} walks)\n", self.walks.len());
+        let headers: Vec<&str> = OVER_WALKS.iter().filter_map(|n| metric(n).map(|m| m.header)).collect();
+        let _ = writeln!(out, "| variant | {} | worst walk (avg final IoU) |", headers.join(" | "));
+        let _ = writeln!(out, "|---|{}---|", "---|".repeat(headers.len()));
+        for row in self.base_rows() {
+            let cells: Vec<String> = OVER_WALKS.iter().map(|n| interval(row.over_walks(n))).collect();
+            let worst = row.worst_walk().map_or("–".to_owned(), |(w, v)| format!("{w}: {v:.3}"));
+            let _ = writeln!(out, "| {} | {} | {worst} |", row.variant, cells.join(" | "));
+        }
+        let _ = writeln!(out, "\n### Average final IoU per walk (mean over seeds)\n");
+        let _ = writeln!(out, "| variant | {} |", self.walks.join(" | "));
+        let _ = writeln!(out, "|---|{}", "---|".repeat(self.walks.len()));
+        for row in self.base_rows() {
+            let cells: Vec<String> =
+                row.per_walk.iter().map(|(_, v)| v.map_or("–".to_owned(), |v| format!("{v:.3}"))).collect();
+            let _ = writeln!(out, "| {} | {} |", row.variant, cells.join(" | "));
+        }
+        if let Some(reference) = &self.reference {
+            let _ = writeln!(
+                out,
+                "\n## Paired comparisons with `{reference}`\n\nEach run of a variant is paired with \
+                 `{reference}`'s on the same walk and seed. The difference is variant − reference; \
+                 the interval is a bootstrap that resamples walks, then seeds within them (10 000 \
+                 resamples, seeded); p is Wilcoxon's signed-rank test, two-sided. A difference is \
+                 called real when the interval excludes 0 and p < 0.05.\n"
+            );
+            let _ = writeln!(out, "| variant | metric | pairs | difference | 95 % bootstrap | Wilcoxon p | verdict |");
+            let _ = writeln!(out, "|---|---|---|---|---|---|---|");
+            for c in &self.paired {
+                let verdict = match (c.is_real(), c.mean_difference > 0.0) {
+                    (false, _) => "noise",
+                    (true, true) => "real: higher",
+                    (true, false) => "real: lower",
+                };
+                let p = c.wilcoxon_p.map_or("–".to_owned(), |p| format!("{p:.4}"));
+                let _ = writeln!(
+                    out,
+                    "| {} | {} | {} | {:+.4} | [{:+.4}, {:+.4}] | {p} | {verdict} |",
+                    c.variant, c.metric, c.pairs, c.mean_difference, c.bootstrap_low, c.bootstrap_high
+                );
+            }
+        }
+        let _ = writeln!(out, "\n## Targets\n");
+        for line in self.targets() {
+            let _ = writeln!(out, "- {line}");
+        }
+        let _ = writeln!(out);
+    }
+
+    /// Issue 17's targets for the reference variant on a walk family, met or not.
+    pub fn targets(&self) -> Vec<String> {
+        let Some(reference) = self.reference.as_deref() else { return Vec::new() };
+        let Some(row) = self.base_rows().find(|r| r.variant == reference) else { return Vec::new() };
+        let verdict = |met: bool| if met { "met" } else { "not met" };
+        let mut lines = Vec::new();
+        if let Some(avg) = row.over_walks("average_final_iou") {
+            lines.push(format!(
+                "{reference}: average final IoU {:.3} over walks (target ≥ 0.92): {}.",
+                avg.mean,
+                verdict(avg.mean >= 0.92)
+            ));
+        }
+        if let Some((walk, worst)) = row.worst_walk() {
+            lines.push(format!(
+                "{reference}: worst walk {walk} at {worst:.3} (target: none under 0.85): {}.",
+                verdict(worst >= 0.85)
+            ));
+        }
+        if let Some(f) = row.over_walks("forgetting_iou") {
+            lines.push(format!("{reference}: forgetting {:.3} (target ≤ 0.03): {}.", f.mean, verdict(f.mean <= 0.03)));
+        }
+        if let Some(a) = row.over_walks("annotation_iou") {
+            lines.push(format!(
+                "{reference}: annotation IoU {:.3} (target ≥ 0.90): {}.",
+                a.mean,
+                verdict(a.mean >= 0.90)
+            ));
+        }
+        let versus: Vec<&PairedComparison> = self.paired.iter().filter(|c| c.metric == "average_final_iou").collect();
+        if !versus.is_empty() {
+            let beaten: Vec<&str> =
+                versus.iter().filter(|c| c.is_real() && c.mean_difference < 0.0).map(|c| c.variant.as_str()).collect();
+            let not: Vec<&str> = versus
+                .iter()
+                .filter(|c| !(c.is_real() && c.mean_difference < 0.0))
+                .map(|c| c.variant.as_str())
+                .collect();
+            lines.push(format!(
+                "{reference} better than every other variant on average final IoU by a real margin: {}{}.",
+                verdict(not.is_empty()),
+                if not.is_empty() {
+                    String::new()
+                } else {
+                    format!(
+                        " (real: {}; not: {})",
+                        if beaten.is_empty() { "none".into() } else { beaten.join(", ") },
+                        not.join(", ")
+                    )
+                }
+            ));
+        }
+        lines
+    }
+
     fn table(&self, out: &mut String, rows: Vec<&SummaryRow>, label: impl Fn(&SummaryRow) -> String) {
         let headers: Vec<&str> = METRICS.iter().map(|m| m.header).collect();
         let _ = writeln!(out, "| variant | {} |", headers.join(" | "));
@@ -269,7 +479,7 @@ impl Summary {
             let cells: Vec<String> = METRICS
                 .iter()
                 .map(|m| match row.metric(m.name) {
-                    Some(v) if row.seeds.len() > 1 => format!("{:.*} ± {:.*}", m.decimals, v.mean, m.decimals, v.std),
+                    Some(v) if v.n > 1 => format!("{:.*} ± {:.*}", m.decimals, v.mean, m.decimals, v.std),
                     Some(v) => format!("{:.*}", m.decimals, v.mean),
                     None => "–".to_owned(),
                 })
@@ -367,13 +577,49 @@ impl Summary {
     }
 }
 
+/// Every other base variant against `reference` on each [`OVER_WALKS`] metric, paired by
+/// walk and seed.
+fn paired_comparisons(runs: &[FinishedRun], reference: &str) -> Vec<PairedComparison> {
+    let base: Vec<&FinishedRun> = runs.iter().filter(|r| r.plan.point == "base").collect();
+    let mut variants: Vec<&str> = Vec::new();
+    for run in &base {
+        if run.plan.variant != reference && !variants.contains(&run.plan.variant.as_str()) {
+            variants.push(&run.plan.variant);
+        }
+    }
+    let mut comparisons = Vec::new();
+    for variant in variants {
+        for name in OVER_WALKS {
+            let Some(m) = metric(name) else { continue };
+            let pairs: Vec<Pair> = base
+                .iter()
+                .filter(|r| r.plan.variant == variant)
+                .filter_map(|r| {
+                    let twin = base.iter().find(|t| {
+                        t.plan.variant == reference && t.plan.walk == r.plan.walk && t.plan.seed == r.plan.seed
+                    })?;
+                    let difference = (m.value)(&r.report)? - (m.value)(&twin.report)?;
+                    Some(Pair { walk: r.plan.walk_name.clone(), difference })
+                })
+                .collect();
+            comparisons.extend(PairedComparison::new(variant, reference, name, &pairs));
+        }
+    }
+    comparisons
+}
+
 fn runs_csv(runs: &[FinishedRun]) -> Result<String> {
     let mut writer = csv::Writer::from_writer(Vec::new());
-    let mut header = vec!["variant", "point", "seed"];
+    let mut header = vec!["variant", "point", "seed", "walk"];
     header.extend(METRICS.iter().map(|m| m.name));
     writer.write_record(&header).map_err(csv_error)?;
     for run in runs {
-        let mut record = vec![run.plan.variant.clone(), run.plan.point.clone(), run.plan.seed.to_string()];
+        let mut record = vec![
+            run.plan.variant.clone(),
+            run.plan.point.clone(),
+            run.plan.seed.to_string(),
+            run.plan.walk_name.clone(),
+        ];
         record.extend(METRICS.iter().map(|m| (m.value)(&run.report).map_or(String::new(), |v| v.to_string())));
         writer.write_record(&record).map_err(csv_error)?;
     }

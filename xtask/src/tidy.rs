@@ -25,7 +25,8 @@ fn file_rules(root: &Path) -> anyhow::Result<Vec<String>> {
     let mut problems = Vec::new();
     let mut sources = Vec::new();
     let mut manifests = Vec::new();
-    walk(root, &mut sources, &mut manifests)?;
+    let mut configs = Vec::new();
+    walk(root, &mut sources, &mut manifests, &mut configs)?;
     sources.sort();
     manifests.sort();
     for file in &sources {
@@ -33,11 +34,20 @@ fn file_rules(root: &Path) -> anyhow::Result<Vec<String>> {
         if !text.trim_start().starts_with("//!") {
             problems.push(format!("{}: must start with a `//!` line saying what it is for", relative(root, file)));
         }
+        if text.contains(SHARED_FOLDER) {
+            problems.push(format!("{}: {NO_SHARED}", relative(root, file)));
+        }
         if file.starts_with(root.join("src")) && (text.contains("#[test]") || text.contains("#[cfg(test)]")) {
             problems.push(format!(
                 "{}: the facade builds no unit-test binary (`test = false` in Cargo.toml), so this test would never run; move it to tests/",
                 relative(root, file)
             ));
+        }
+    }
+    for other in [root.join(".ci/run")].iter().chain(&manifests).chain(&configs) {
+        let text = std::fs::read_to_string(other).unwrap_or_default();
+        if text.contains(SHARED_FOLDER) {
+            problems.push(format!("{}: {NO_SHARED}", relative(root, other)));
         }
     }
     for manifest in &manifests {
@@ -73,18 +83,31 @@ fn core_depends_on_no_backend(root: &Path) -> anyhow::Result<Vec<String>> {
         .collect())
 }
 
-fn walk(dir: &Path, sources: &mut Vec<PathBuf>, manifests: &mut Vec<PathBuf>) -> anyhow::Result<()> {
+/// The read-only folder beside this project's own checkouts (spelt in two halves so this
+/// file does not match itself).
+const SHARED_FOLDER: &str = concat!("../", "shared");
+const NO_SHARED: &str = "reads the folder beside the checkout, which a user's clone does not have; real data comes from `cargo xtask fetch-samples` (the cache)";
+
+/// Rust sources, manifests and the other TOML files (configs, ablations) below `dir`.
+fn walk(
+    dir: &Path,
+    sources: &mut Vec<PathBuf>,
+    manifests: &mut Vec<PathBuf>,
+    configs: &mut Vec<PathBuf>,
+) -> anyhow::Result<()> {
     for entry in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
         let path = entry?.path();
         let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
         if path.is_dir() {
             if !name.starts_with('.') && name != "target" && name != "demo-out" {
-                walk(&path, sources, manifests)?;
+                walk(&path, sources, manifests, configs)?;
             }
         } else if name.ends_with(".rs") {
             sources.push(path);
         } else if name == "Cargo.toml" {
             manifests.push(path);
+        } else if name.ends_with(".toml") {
+            configs.push(path);
         }
     }
     Ok(())
@@ -111,11 +134,14 @@ mod tests {
         std::fs::write(dir.join("src/lib.rs"), "fn main() {}\n").expect("write");
         std::fs::write(dir.join("src/main.rs"), "//! A binary.\n#[test]\nfn t() {}\n").expect("write");
         std::fs::write(dir.join("Cargo.toml"), "[package]\nname = \"x\"\n").expect("write");
+        std::fs::write(dir.join("walk.toml"), format!("calibration_file = \"{SHARED_FOLDER}/data/a.yaml\"\n"))
+            .expect("write");
         let problems = file_rules(&dir).expect("rules run");
         let _ = std::fs::remove_dir_all(&dir);
-        assert_eq!(problems.len(), 3, "{problems:?}");
+        assert_eq!(problems.len(), 4, "{problems:?}");
         assert!(problems[0].contains("src/lib.rs: must start with a `//!` line"));
         assert!(problems[1].contains("src/main.rs: the facade builds no unit-test binary"));
-        assert!(problems[2].contains("Cargo.toml: must set `[lints] workspace = true`"));
+        assert!(problems[2].contains("walk.toml: reads the folder beside the checkout"));
+        assert!(problems[3].contains("Cargo.toml: must set `[lints] workspace = true`"));
     }
 }

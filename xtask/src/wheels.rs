@@ -10,14 +10,7 @@ use sha2::{Digest, Sha256};
 
 /// The cache: `$IMOST_CACHE`, else `$XDG_CACHE_HOME/imost`, else `~/.cache/imost`.
 pub fn cache_dir() -> anyhow::Result<PathBuf> {
-    if let Some(dir) = std::env::var_os("IMOST_CACHE") {
-        return Ok(PathBuf::from(dir));
-    }
-    if let Some(dir) = std::env::var_os("XDG_CACHE_HOME") {
-        return Ok(PathBuf::from(dir).join("imost"));
-    }
-    let home = std::env::var_os("HOME").context("neither IMOST_CACHE nor HOME is set")?;
-    Ok(PathBuf::from(home).join(".cache/imost"))
+    Ok(imost_core::cache::dir()?)
 }
 
 /// Prints `export KEY=value` lines for `eval "$(cargo xtask setup-...)"`.

@@ -1,7 +1,8 @@
 //! The `hed` extractor: VGG16 on candle checked against a direct convolution computed
 //! here, independently, in f64. The first tests use small synthetic weights and always
-//! run; the last uses HED's real weights on a real camera frame and needs
-//! `cargo xtask fetch-weights hed` and `../shared/data/` (CI runs it with `--ignored`).
+//! run; the last uses HED's real weights on a real camera frame (the road bag's first
+//! image) and needs `cargo xtask fetch-weights hed` and `cargo xtask fetch-samples`
+//! (CI runs it with `--include-ignored`).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -153,31 +154,40 @@ fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-/// The read-only sample data: `$IMOST_SHARED`, else `shared/` beside the repository.
-fn shared() -> PathBuf {
-    std::env::var_os("IMOST_SHARED").map_or_else(|| repo().join("../shared"), PathBuf::from)
+/// The first left image of the road bag fetched by `cargo xtask fetch-samples` (bgr8,
+/// 1024×768: a road with a grass verge), resized to 320×240.
+fn road_frame() -> RgbImage {
+    use imost_import::messages::RawImage;
+    use imost_import::samples;
+    let bag = samples::path(&samples::UTBM_BAG).unwrap_or_else(|e| panic!("{e}"));
+    let mut first = None;
+    imost_import::recording::for_each_message(&bag, |m| {
+        if m.topic == "/BB2_9211442/left/image_raw" && first.is_none() {
+            let mut reader = imost_import::wire::WireReader::new(m.encoding, m.data).unwrap();
+            first = Some(imost_import::pixels::decode_raw(&RawImage::read(&mut reader).unwrap()).unwrap());
+        }
+        Ok(())
+    })
+    .unwrap();
+    let image = first.expect("the road bag has a left image");
+    assert_eq!(image.dimensions(), (1024, 768));
+    imost_core::image::imageops::resize(&image, 320, 240, imost_core::image::imageops::FilterType::Triangle)
 }
 
 #[test]
-#[ignore = "needs `cargo xtask fetch-weights hed` and ../shared/data (CI runs it)"]
+#[ignore = "needs `cargo xtask fetch-weights hed` and `cargo xtask fetch-samples`"]
 fn real_weights_on_a_real_frame_match_the_direct_convolution_and_find_edges() {
     let weights = repo().join("weights/hed-bsds500.safetensors");
     assert!(weights.is_file(), "{} is missing: run `cargo xtask fetch-weights hed`", weights.display());
-    let frame = shared().join("data/wvn_frames/mpi_outdoor_raw.png");
-    assert!(
-        frame.is_file(),
-        "{} is missing: this test needs the shared sample data (set IMOST_SHARED to its folder)",
-        frame.display()
-    );
-    let image = image::open(&frame).unwrap().to_rgb8();
-    // A 40×32 crop keeps the f64 reference fast.
-    let crop = imost_core::image::imageops::crop_imm(&image, 120, 100, 40, 32).to_image();
+    let image = road_frame();
+    // A 40×32 crop (the road's edge against the verge) keeps the f64 reference fast.
+    let crop = imost_core::image::imageops::crop_imm(&image, 140, 160, 40, 32).to_image();
     compare_block1(&weights, &crop);
     // The default stages at the image's own size, with the edge map.
     let config = HedConfig { weights, edges: true, ..Default::default() };
     let hed = config.build(&BuildContext { seed: 0, feature_channels: 0 }).unwrap();
     let map = hed.extract(&image).unwrap();
-    assert_eq!((map.channels(), map.height(), map.width()), (256 + 512 + 1, 224, 299));
+    assert_eq!((map.channels(), map.height(), map.width()), (256 + 512 + 1, 240, 320));
     map.check_finite().unwrap();
     // A dark square on grey: edge probability is high on its border, low inside and far away.
     let square = RgbImage::from_fn(64, 64, |x, y| {

@@ -32,6 +32,9 @@ pub struct StreamState {
     pub final_loss: Option<f32>,
     pub travel_m: f64,
     pub has_annotation_truth: bool,
+    /// The annotation's per-scene pixel counts so far.
+    #[serde(default)]
+    pub annotation_per_scene: Vec<crate::report::AnnotationCounts>,
     pub node_rng: SeededRng,
     pub sample_rng: SeededRng,
     pub step_rng: SeededRng,

@@ -27,7 +27,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::checkpoint::{self, StreamState};
 use crate::overlay::write_overlay;
-use crate::report::{MemoryReport, RunReport, SceneMetrics, StageSeconds, StreamReport, write_atomically};
+use crate::report::{
+    AnnotationCounts, MemoryReport, RunReport, SceneMetrics, StageSeconds, StreamReport, write_atomically,
+};
 
 /// How a run reports progress and where it writes.
 #[derive(Debug, Clone)]
@@ -71,6 +73,7 @@ pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result
         overall,
         per_scene,
         annotation: stream.annotation,
+        annotation_per_scene: stream.annotation_per_scene,
         memory: MemoryReport {
             nodes: components.memory.len(),
             bytes: components.memory.memory_bytes(),
@@ -184,6 +187,7 @@ impl<'w> TestSet<'w> {
 struct StreamOutcome {
     report: StreamReport,
     annotation: Option<BinaryMetrics>,
+    annotation_per_scene: Vec<AnnotationCounts>,
     /// Stages scored during the stream (all but the last), their ends and their rows.
     stages: Vec<String>,
     stage_ends: Vec<usize>,
@@ -385,6 +389,7 @@ fn stream(
         let seconds = (seconds_before + started.elapsed().as_secs_f64() - evaluation_seconds).max(0.0);
         Ok(StreamOutcome {
             annotation: learning.has_annotation_truth.then(|| learning.annotation.finish()),
+            annotation_per_scene: learning.annotation_per_scene.clone(),
             report: learning.finish(train.len(), seconds)?,
             stages,
             stage_ends,
@@ -403,6 +408,7 @@ struct Learning<'c> {
     events_path: PathBuf,
     events: std::io::BufWriter<fs::File>,
     annotation: MetricsAccumulator,
+    annotation_per_scene: Vec<AnnotationCounts>,
     has_annotation_truth: bool,
     without_supervision: usize,
     offered: usize,
@@ -434,6 +440,7 @@ impl<'c> Learning<'c> {
             events_path,
             events,
             annotation: MetricsAccumulator::new(),
+            annotation_per_scene: Vec::new(),
             has_annotation_truth: false,
             without_supervision: 0,
             offered: 0,
@@ -462,6 +469,15 @@ impl<'c> Learning<'c> {
                 mask.labels().iter().map(|l| f32::from(u8::from(*l == Label::Traversable))).collect();
             self.annotation.push(&scores, truth.labels())?;
             self.has_annotation_truth = true;
+            let at = match self.annotation_per_scene.iter().position(|c| c.scene == frame.scene) {
+                Some(at) => at,
+                None => {
+                    self.annotation_per_scene
+                        .push(AnnotationCounts { scene: frame.scene.clone(), ..Default::default() });
+                    self.annotation_per_scene.len() - 1
+                }
+            };
+            self.annotation_per_scene[at].add(mask.labels(), truth.labels());
         }
         if mask.count(Label::Traversable) < self.online.min_traversable_pixels {
             self.without_supervision += 1;
@@ -517,6 +533,7 @@ impl<'c> Learning<'c> {
             final_loss: self.final_loss,
             travel_m: self.travel_m,
             has_annotation_truth: self.has_annotation_truth,
+            annotation_per_scene: self.annotation_per_scene.clone(),
             node_rng: self.node_rng.clone(),
             sample_rng: self.sample_rng.clone(),
             step_rng: self.step_rng.clone(),
@@ -536,6 +553,7 @@ impl<'c> Learning<'c> {
         self.final_loss = state.final_loss;
         self.travel_m = state.travel_m;
         self.has_annotation_truth = state.has_annotation_truth;
+        self.annotation_per_scene = state.annotation_per_scene.clone();
         self.node_rng = state.node_rng.clone();
         self.sample_rng = state.sample_rng.clone();
         self.step_rng = state.step_rng.clone();

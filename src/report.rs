@@ -4,7 +4,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use imost_core::metrics::{BinaryMetrics, ContinualMetrics};
-use imost_core::{ClusterSummary, Error, Result};
+use imost_core::{ClusterSummary, Error, Label, Result};
 
 /// Metrics on the test frames of one scene.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -63,6 +63,50 @@ impl RunReport {
     }
 }
 
+/// The annotator's masks against ground truth on one scene's train frames, as pixel
+/// counts at the mask's own boundary (traversable or not): the per-scene-type
+/// annotation quality a multi-material ground needs to be judged by.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct AnnotationCounts {
+    pub scene: String,
+    pub true_positive: u64,
+    pub false_positive: u64,
+    pub false_negative: u64,
+    pub true_negative: u64,
+}
+
+impl AnnotationCounts {
+    /// Counts `mask` (traversable or not) against `truth`; pixels of unknown truth are skipped.
+    pub fn add(&mut self, mask: &[Label], truth: &[Label]) {
+        for (m, t) in mask.iter().zip(truth) {
+            let predicted = *m == Label::Traversable;
+            match (predicted, *t) {
+                (true, Label::Traversable) => self.true_positive += 1,
+                (true, Label::NotTraversable) => self.false_positive += 1,
+                (false, Label::Traversable) => self.false_negative += 1,
+                (false, Label::NotTraversable) => self.true_negative += 1,
+                (_, Label::Unknown) => {}
+            }
+        }
+    }
+
+    fn ratio(numerator: u64, denominator: u64) -> Option<f64> {
+        (denominator > 0).then(|| numerator as f64 / denominator as f64)
+    }
+
+    pub fn iou(&self) -> Option<f64> {
+        Self::ratio(self.true_positive, self.true_positive + self.false_positive + self.false_negative)
+    }
+
+    pub fn precision(&self) -> Option<f64> {
+        Self::ratio(self.true_positive, self.true_positive + self.false_positive)
+    }
+
+    pub fn recall(&self) -> Option<f64> {
+        Self::ratio(self.true_positive, self.true_positive + self.false_negative)
+    }
+}
+
 /// Everything one `imost run` measured.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RunReport {
@@ -76,6 +120,9 @@ pub struct RunReport {
     /// The annotator's masks against ground truth on the train frames that have it
     /// (traversable = 1, anything else = 0).
     pub annotation: Option<BinaryMetrics>,
+    /// The same per scene, in stream order.
+    #[serde(default)]
+    pub annotation_per_scene: Vec<AnnotationCounts>,
     pub memory: MemoryReport,
     pub stream: StreamReport,
     /// The accuracy matrix and its summaries, when `eval.continual` is on and the walk
@@ -121,6 +168,17 @@ impl RunReport {
         }
         if let Some(annotation) = &self.annotation {
             row("annotation", annotation);
+        }
+        for counts in &self.annotation_per_scene {
+            let f = |v: Option<f64>| v.map_or_else(|| "-".to_owned(), |v| format!("{v:.4}"));
+            let _ = writeln!(
+                out,
+                "annotation on {}: IoU {}, precision {}, recall {}",
+                counts.scene,
+                f(counts.iou()),
+                f(counts.precision()),
+                f(counts.recall())
+            );
         }
         if let Some(continual) = &self.continual {
             let f = |v: Option<f64>| v.map_or_else(|| "-".to_owned(), |v| format!("{v:.4}"));

@@ -34,8 +34,15 @@ fn same_config_and_walk_give_identical_numbers() {
     assert!(a.memory.nodes > 0 && a.memory.nodes <= a.stream.nodes_offered);
     assert!(a.stream.learner_steps > 0 && a.stream.final_loss.is_some_and(f32::is_finite));
     // Footprint labels are sparse but exact: precision 1 against ground truth.
-    let annotation = a.annotation.expect("the tiny walk has ground truth on train frames");
+    let annotation = a.annotation.clone().expect("the tiny walk has ground truth on train frames");
     assert!(annotation.precision.is_some_and(|p| p > 0.99), "{annotation:?}");
+    // Per scene, the same pixels: pooled, the counts give the overall IoU and precision.
+    let scenes: Vec<&str> = a.annotation_per_scene.iter().map(|c| c.scene.as_str()).collect();
+    assert_eq!(scenes, walk.scenes());
+    let sum = |f: fn(&imost::report::AnnotationCounts) -> u64| a.annotation_per_scene.iter().map(f).sum::<u64>();
+    let (tp, fp, fn_) = (sum(|c| c.true_positive), sum(|c| c.false_positive), sum(|c| c.false_negative));
+    assert!((annotation.iou.unwrap() - tp as f64 / (tp + fp + fn_) as f64).abs() < 1e-9);
+    assert!((annotation.precision.unwrap() - tp as f64 / (tp + fp) as f64).abs() < 1e-9);
     // The continual protocol: one row per scene, in stream order, the last row being the
     // final per-scene evaluation.
     let continual = a.continual.expect("continual evaluation is on by default");
@@ -240,7 +247,7 @@ fn every_refiner_builds_and_a_bad_one_names_its_key() {
 
 #[test]
 fn config_errors_name_the_key() {
-    let base = std::fs::read_to_string(repo_file("configs/wvn.toml")).unwrap();
+    let base = std::fs::read_to_string(repo_file("configs/wvn-slic.toml")).unwrap();
     let error = |edit: &dyn Fn(&str) -> String| {
         PipelineConfig::from_toml(&edit(&base), "x.toml").and_then(|c| c.build().map(|_| ())).unwrap_err().to_string()
     };

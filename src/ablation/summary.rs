@@ -87,6 +87,9 @@ impl MeanStd {
     }
 }
 
+/// A value per scene, by scene name.
+pub type SceneValues = Vec<(String, Option<f64>)>;
+
 /// The metrics reported over walks and compared pair by pair.
 pub const OVER_WALKS: [&str; 4] = ["average_final_iou", "forgetting_iou", "iou", "annotation_iou"];
 
@@ -151,6 +154,10 @@ pub struct Summary {
     /// Runs at once while measuring (frames per second depend on it).
     pub jobs: usize,
     pub rows: Vec<SummaryRow>,
+    /// Per base variant, the annotation's IoU per scene, pooled over its runs (pixel
+    /// counts summed, so a scene that two walks share counts once per pixel).
+    #[serde(default)]
+    pub annotation_by_scene: Vec<(String, SceneValues)>,
     /// The variant the others are compared with.
     #[serde(default)]
     pub reference: Option<String>,
@@ -246,6 +253,7 @@ impl Summary {
             .clone()
             .or_else(|| runs.iter().find(|r| r.plan.point == "base").map(|r| r.plan.variant.clone()));
         let paired = reference.as_deref().map_or_else(Vec::new, |reference| paired_comparisons(runs, reference));
+        let annotation_by_scene = annotation_by_scene(runs);
         let first = &walks[0];
         Self {
             ablation: config.name.clone(),
@@ -258,6 +266,7 @@ impl Summary {
             seeds: config.seeds.clone(),
             jobs: options.jobs,
             rows,
+            annotation_by_scene,
             reference,
             paired,
         }
@@ -354,6 +363,36 @@ impl Summary {
             "Plots: `plots/matrix-<variant>.png` (the matrices), `plots/iou-over-time.png` (each scene's IoU after each stage, per variant). Overlays: `overlays.png` (image, ground truth, prediction on test frames of each scene, one row per variant, seed {}).\n",
             self.seeds.first().copied().unwrap_or_default()
         );
+        let mut scenes: Vec<&str> = Vec::new();
+        for (_, by_scene) in &self.annotation_by_scene {
+            for (scene, _) in by_scene {
+                if !scenes.contains(&scene.as_str()) {
+                    scenes.push(scene);
+                }
+            }
+        }
+        if !scenes.is_empty() {
+            let _ = writeln!(
+                out,
+                "## Annotation IoU per scene (the annotator's train masks against ground truth, pooled over runs)\n"
+            );
+            let _ = writeln!(out, "| variant | {} |", scenes.join(" | "));
+            let _ = writeln!(out, "|---|{}", "---|".repeat(scenes.len()));
+            for (variant, by_scene) in &self.annotation_by_scene {
+                let cells: Vec<String> = scenes
+                    .iter()
+                    .map(|s| {
+                        by_scene
+                            .iter()
+                            .find(|(n, _)| n == s)
+                            .and_then(|(_, v)| *v)
+                            .map_or("–".to_owned(), |v| format!("{v:.3}"))
+                    })
+                    .collect();
+                let _ = writeln!(out, "| {variant} | {} |", cells.join(" | "));
+            }
+            let _ = writeln!(out);
+        }
         let _ = writeln!(out, "## Orderings\n");
         for line in self.orderings() {
             let _ = writeln!(out, "- {line}");
@@ -575,6 +614,33 @@ impl Summary {
         }
         finish_csv(writer)
     }
+}
+
+/// Per base variant, the annotation IoU of each scene over all its runs.
+fn annotation_by_scene(runs: &[FinishedRun]) -> Vec<(String, SceneValues)> {
+    let mut out: Vec<(String, Vec<crate::report::AnnotationCounts>)> = Vec::new();
+    for run in runs.iter().filter(|r| r.plan.point == "base") {
+        let at = match out.iter().position(|(v, _)| *v == run.plan.variant) {
+            Some(at) => at,
+            None => {
+                out.push((run.plan.variant.clone(), Vec::new()));
+                out.len() - 1
+            }
+        };
+        for counts in &run.report.annotation_per_scene {
+            let pooled = &mut out[at].1;
+            match pooled.iter_mut().find(|c| c.scene == counts.scene) {
+                Some(c) => {
+                    c.true_positive += counts.true_positive;
+                    c.false_positive += counts.false_positive;
+                    c.false_negative += counts.false_negative;
+                    c.true_negative += counts.true_negative;
+                }
+                None => pooled.push(counts.clone()),
+            }
+        }
+    }
+    out.into_iter().map(|(v, counts)| (v, counts.iter().map(|c| (c.scene.clone(), c.iou())).collect())).collect()
 }
 
 /// Every other base variant against `reference` on each [`OVER_WALKS`] metric, paired by

@@ -28,7 +28,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::checkpoint::{self, StreamState};
 use crate::overlay::write_overlay;
 use crate::report::{
-    AnnotationCounts, MemoryReport, RunReport, SceneMetrics, StageSeconds, StreamReport, write_atomically,
+    AnnotationCounts, MemoryReport, RunReport, SceneMetrics, SelfCheck, SelfCheckScene, StageSeconds, StreamReport,
+    write_atomically,
 };
 
 /// How a run reports progress and where it writes.
@@ -52,6 +53,7 @@ pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result
     let test_set = TestSet::load(walk, &components, options.quiet)?;
     let stream = stream(config, walk, &mut components, &test_set, options)?;
     let (overall, per_scene) = evaluate(config, walk, &components, &test_set, options)?;
+    let self_check = if self_checking(config, &test_set) { Some(self_check(config, walk, &components)?) } else { None };
     let continual = (config.eval.continual && !test_set.frames.is_empty()).then(|| {
         let mut rows = stream.stage_rows;
         rows.push(per_scene.iter().map(|s| s.metrics.clone()).collect());
@@ -81,6 +83,7 @@ pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result
         },
         stream: stream.report,
         continual,
+        self_check,
     };
     report.write_json(&options.out.join("metrics.json"))?;
     // The run is complete: its checkpoint would only redo the end of it.
@@ -89,6 +92,69 @@ pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result
         fs::remove_dir_all(&checkpoint).map_err(|e| Error::io(&checkpoint, e))?;
     }
     Ok(report)
+}
+
+/// Whether the run holds stretches out for the self-check: only on a walk with no
+/// labelled test frames, and only when `eval.holdout_every` is not 0.
+fn self_checking(config: &PipelineConfig, test_set: &TestSet) -> bool {
+    test_set.frames.is_empty() && config.eval.holdout_every > 0 && config.eval.holdout_frames > 0
+}
+
+/// The self-check: the learner's (refined) prediction on every held-out train frame,
+/// against the footprints the robot left there (eq. 1's projection of its later poses).
+fn self_check(config: &PipelineConfig, walk: &Walk, components: &Components) -> Result<SelfCheck> {
+    let train: Vec<&Frame> = walk.train_frames().collect();
+    let poses: Vec<Pose> = train.iter().map(|f| f.world_from_base).collect();
+    let params = FootprintParams { d_max_m: config.online.d_max_m, footprint_width_m: walk.meta.footprint_width_m };
+    let meta = &walk.meta;
+    let mut per_scene: Vec<(SelfCheckScene, usize, f64)> = Vec::new(); // (scene, points inside, image share sum)
+    for (i, frame) in train.iter().enumerate().filter(|(i, _)| config.eval.is_held_out(*i)) {
+        let image = walk.load_image(frame)?;
+        let features = components.extractor.extract(&image)?;
+        let scores = components.learner.predict(&features)?;
+        let scores = match &components.refiner {
+            Some(refiner) => refiner.refine(&refiner.guide(&image, &features)?, &scores)?,
+            None => scores,
+        };
+        let prompts =
+            project_footprints(&meta.camera, &meta.base_from_camera, &meta.base_from_footprint, &poses, i, &params);
+        let swath = prompts.swath.labels();
+        if swath.len() != scores.values().len() {
+            return Err(Error::shape("self-check swath", scores.values().len(), swath.len()));
+        }
+        let footprint = swath.iter().filter(|l| **l == Label::Traversable).count();
+        let inside = swath.iter().zip(scores.values()).filter(|(l, v)| **l == Label::Traversable && **v >= 0.5).count();
+        let share = scores.values().iter().filter(|v| **v >= 0.5).count() as f64 / scores.values().len().max(1) as f64;
+        let at_scene = match per_scene.iter().position(|(s, _, _)| s.scene == frame.scene) {
+            Some(at) => at,
+            None => {
+                let empty = SelfCheckScene {
+                    scene: frame.scene.clone(),
+                    held_out_frames: 0,
+                    footprint_pixels: 0,
+                    footprints_predicted_traversable: None,
+                    image_predicted_traversable: None,
+                };
+                per_scene.push((empty, 0, 0.0));
+                per_scene.len() - 1
+            }
+        };
+        let (scene, points_inside, share_sum) = &mut per_scene[at_scene];
+        scene.held_out_frames += 1;
+        scene.footprint_pixels += footprint;
+        *points_inside += inside;
+        *share_sum += share;
+    }
+    let per_scene = per_scene
+        .into_iter()
+        .map(|(mut scene, inside, share_sum)| {
+            scene.footprints_predicted_traversable =
+                (scene.footprint_pixels > 0).then(|| inside as f64 / scene.footprint_pixels as f64);
+            scene.image_predicted_traversable = Some(share_sum / scene.held_out_frames as f64);
+            scene
+        })
+        .collect();
+    Ok(SelfCheck { holdout_every: config.eval.holdout_every, holdout_frames: config.eval.holdout_frames, per_scene })
 }
 
 /// Test frames' features are kept in memory up to this many bytes (the continual
@@ -341,6 +407,7 @@ fn stream(
         let stage_end: Vec<bool> =
             (0..train.len()).map(|i| train.get(i + 1).is_none_or(|next| next.scene != train[i].scene)).collect();
         let continual = config.eval.continual && !test_set.frames.is_empty();
+        let holding_out = self_checking(config, test_set);
         let bar = progress_bar(train.len(), "stream", options.quiet);
         let started = Instant::now();
         bar.set_position(start as u64);
@@ -351,7 +418,10 @@ fn stream(
             if i > 0 {
                 learning.travel_m += (poses[i].translation.vector - poses[i - 1].translation.vector).norm();
             }
-            learner_pool.install(|| learning.learn(frame, next, memory.as_mut(), learner.as_mut()))?;
+            // A held-out stretch of the self-check is seen, never learnt from.
+            if !(holding_out && config.eval.is_held_out(i)) {
+                learner_pool.install(|| learning.learn(frame, next, memory.as_mut(), learner.as_mut()))?;
+            }
             bar.inc(1);
             // The last stage's row is the final evaluation, scored after the stream.
             if continual && stage_end[i] && i + 1 < train.len() {

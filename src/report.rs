@@ -107,6 +107,30 @@ impl AnnotationCounts {
     }
 }
 
+/// The self-check of a walk without labelled test frames: the held-out stretches'
+/// footprints against the learner's prediction there, per scene.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SelfCheck {
+    /// Every `holdout_every`-th stretch of `holdout_frames` train frames was held out.
+    pub holdout_every: usize,
+    pub holdout_frames: usize,
+    pub per_scene: Vec<SelfCheckScene>,
+}
+
+/// One scene's held-out frames.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SelfCheckScene {
+    pub scene: String,
+    pub held_out_frames: usize,
+    /// Pixels of the footprint swath in them: the ground the robot's feet went over next.
+    pub footprint_pixels: usize,
+    /// Share of those pixels predicted traversable (score ≥ 0.5): what the robot walked
+    /// on, recognised without having learnt from these frames.
+    pub footprints_predicted_traversable: Option<f64>,
+    /// Mean over the frames of the share of the image predicted traversable.
+    pub image_predicted_traversable: Option<f64>,
+}
+
 /// Everything one `imost run` measured.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RunReport {
@@ -128,6 +152,9 @@ pub struct RunReport {
     /// The accuracy matrix and its summaries, when `eval.continual` is on and the walk
     /// has test frames.
     pub continual: Option<ContinualMetrics>,
+    /// The self-check, when the walk has no labelled test frames.
+    #[serde(default)]
+    pub self_check: Option<SelfCheck>,
 }
 
 impl RunReport {
@@ -168,6 +195,25 @@ impl RunReport {
         }
         if let Some(annotation) = &self.annotation {
             row("annotation", annotation);
+        }
+        if let Some(check) = &self.self_check {
+            let f = |v: Option<f64>| v.map_or_else(|| "-".to_owned(), |v| format!("{v:.3}"));
+            let _ = writeln!(
+                out,
+                "self-check (no labelled test frames; every {}th stretch of {} train frames held out):",
+                check.holdout_every, check.holdout_frames
+            );
+            for scene in &check.per_scene {
+                let _ = writeln!(
+                    out,
+                    "  {}: {} held-out frames, {} of {} footprint pixels predicted traversable, {} of each image",
+                    scene.scene,
+                    scene.held_out_frames,
+                    f(scene.footprints_predicted_traversable),
+                    scene.footprint_pixels,
+                    f(scene.image_predicted_traversable)
+                );
+            }
         }
         for counts in &self.annotation_per_scene {
             let f = |v: Option<f64>| v.map_or_else(|| "-".to_owned(), |v| format!("{v:.4}"));

@@ -82,6 +82,60 @@ fn a_walk_that_returns_to_its_first_scene_is_scored_at_each_visit() {
 }
 
 #[test]
+fn a_walk_without_test_masks_gets_a_self_check_on_held_out_stretches() {
+    use imost::core::walk::{NewFrame, Split, WalkWriter};
+    let dir = tempfile::tempdir().unwrap();
+    let labelled = Walk::open(&tiny_walk(dir.path())).unwrap();
+    // The same train frames as an imported recording would give them: no masks, no test frames.
+    let bare = dir.path().join("bare");
+    let mut writer = WalkWriter::create(&bare, &labelled.meta).unwrap();
+    for frame in labelled.train_frames() {
+        let image = labelled.load_image(frame).unwrap();
+        writer
+            .write(&NewFrame {
+                timestamp_s: frame.timestamp_s,
+                split: Split::Train,
+                scene: &frame.scene,
+                world_from_base: frame.world_from_base,
+                image: &image,
+                mask: None,
+                jpeg_quality: None,
+            })
+            .unwrap();
+    }
+    writer.finish().unwrap();
+    let walk = Walk::open(&bare).unwrap();
+    let text = std::fs::read_to_string(repo_file("configs/wvn-fifo.toml")).unwrap()
+        + "\n[eval]\nholdout_every = 3\nholdout_frames = 4\n";
+    let config = PipelineConfig::from_toml(&text, "self-check").unwrap();
+    let run_in = |name: &str, config: &PipelineConfig| {
+        let options = RunOptions { out: dir.path().join(name), quiet: true, checkpoint_every: None, resume: false };
+        run(config, &walk, &options).unwrap()
+    };
+    let report = run_in("run", &config);
+    let check = report.self_check.clone().expect("no labelled test frames: a self-check");
+    // Frames 8–11, 20–23, … of the stream are held out: a third of the 82.
+    let train = walk.train_frames().count();
+    let held: usize = check.per_scene.iter().map(|s| s.held_out_frames).sum();
+    assert_eq!(held, (0..train).filter(|i| (i / 4) % 3 == 2).count());
+    assert!(check.per_scene.iter().all(|s| s.image_predicted_traversable.is_some_and(|v| (0.0..=1.0).contains(&v))));
+    // The robot's own footprints are where it learnt the ground is traversable: they are
+    // predicted so more often than the image as a whole.
+    let (mut footprints, mut images) = (0.0, 0.0);
+    for scene in &check.per_scene {
+        footprints += scene.footprints_predicted_traversable.unwrap_or_default();
+        images += scene.image_predicted_traversable.unwrap_or_default();
+    }
+    assert!(footprints > images, "footprints {footprints}, images {images} over {:?}", check.per_scene);
+    // Held-out frames are not learnt from: fewer nodes than with the self-check off.
+    let off = PipelineConfig::from_toml(&text.replace("holdout_every = 3", "holdout_every = 0"), "off").unwrap();
+    let all = run_in("all", &off);
+    assert!(all.self_check.is_none());
+    assert!(report.stream.nodes_offered < all.stream.nodes_offered, "{:?}", report.stream);
+    assert!(report.summary().contains("self-check"), "{}", report.summary());
+}
+
+#[test]
 fn the_refiner_changes_the_prediction_and_nothing_the_learner_sees() {
     let dir = tempfile::tempdir().unwrap();
     let walk = Walk::open(&tiny_walk(dir.path())).unwrap();

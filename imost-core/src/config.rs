@@ -181,15 +181,31 @@ impl OnlineConfig {
 pub struct EvalConfig {
     /// Overlay images written per scene (0 for none). Default 2.
     pub overlays_per_scene: usize,
-    /// After the last train frame of each scene, also evaluate on the test frames of
-    /// every scene: the accuracy matrix R[after scene j][on scene i], forgetting and
-    /// backward transfer. Default true.
+    /// After each stage (a contiguous run of one scene's train frames), also evaluate on
+    /// the test frames of every scene: the accuracy matrix R[after stage j][on scene i],
+    /// forgetting and backward transfer. Default true.
     pub continual: bool,
+    /// On a walk with no labelled test frames (an imported recording), the self-check:
+    /// every `holdout_every`-th stretch of `holdout_frames` train frames is held out of
+    /// learning, and the learner's prediction on it is checked against the footprints
+    /// the robot left there. Default 5; 0 turns it off.
+    pub holdout_every: usize,
+    /// Train frames per stretch. Default 10.
+    pub holdout_frames: usize,
 }
 
 impl Default for EvalConfig {
     fn default() -> Self {
-        Self { overlays_per_scene: 2, continual: true }
+        Self { overlays_per_scene: 2, continual: true, holdout_every: 5, holdout_frames: 10 }
+    }
+}
+
+impl EvalConfig {
+    /// Whether train frame `i` is held out for the self-check.
+    pub fn is_held_out(&self, i: usize) -> bool {
+        self.holdout_every > 0
+            && self.holdout_frames > 0
+            && (i / self.holdout_frames) % self.holdout_every == self.holdout_every - 1
     }
 }
 

@@ -218,6 +218,12 @@ mod tests {
     }
 
     #[test]
+    fn fifo_matching_a_bounded_idm_conforms() {
+        let config = IdmConfig { capacity: 6, max_clusters: Some(2), lambda: 0.05, ..Default::default() };
+        check_all(&|| Box::new(Fifo::matching(config.clone())), Limits { per_cluster: Some(12), total: Some(12) });
+    }
+
+    #[test]
     fn wvn_unbounded_conforms() {
         check_all(&|| Box::new(WvnUnbounded::new(0.2)), Limits { per_cluster: None, total: None });
     }

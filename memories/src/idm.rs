@@ -64,7 +64,7 @@ impl Default for IdmConfig {
 }
 
 impl IdmConfig {
-    fn validate(&self) -> Result<(), ConfigError> {
+    pub(crate) fn validate(&self) -> Result<(), ConfigError> {
         require_positive("lambda", self.lambda)?;
         require_positive("sigma_floor", self.sigma_floor)?;
         require_at_least("capacity", self.capacity, 1)?;

@@ -201,7 +201,7 @@ fn a_family_ablation_reports_intervals_over_walks_and_paired_tests() {
         "## Over walks",
         "## Paired comparisons with `wvn-fifo`",
         "## Targets",
-        "| wvn-fifo-3 | average_final_iou | 4 |",
+        "| wvn-fifo-3 | wvn-fifo | average_final_iou | 4 |",
     ] {
         assert!(report.contains(section), "{section}: {report}");
     }

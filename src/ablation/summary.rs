@@ -427,13 +427,17 @@ impl Summary {
             let _ = writeln!(
                 out,
                 "\n## Paired comparisons with `{reference}`\n\nEach run of a variant is paired with \
-                 `{reference}`'s on the same walk and seed. The difference is variant − reference; \
+                 `{reference}`'s on the same walk and seed (a sweep point's with its own variant's \
+                 base, named in the second column). The difference is variant − reference; \
                  the interval is a bootstrap that resamples walks, then seeds within them (10 000 \
                  resamples, seeded); p is Wilcoxon's signed-rank test, two-sided. A difference is \
                  called real when the interval excludes 0 and p < 0.05.\n"
             );
-            let _ = writeln!(out, "| variant | metric | pairs | difference | 95 % bootstrap | Wilcoxon p | verdict |");
-            let _ = writeln!(out, "|---|---|---|---|---|---|---|");
+            let _ = writeln!(
+                out,
+                "| variant | against | metric | pairs | difference | 95 % bootstrap | Wilcoxon p | verdict |"
+            );
+            let _ = writeln!(out, "|---|---|---|---|---|---|---|---|");
             for c in &self.paired {
                 let verdict = match (c.is_real(), c.mean_difference > 0.0) {
                     (false, _) => "noise",
@@ -443,8 +447,8 @@ impl Summary {
                 let p = c.wilcoxon_p.map_or("–".to_owned(), |p| format!("{p:.4}"));
                 let _ = writeln!(
                     out,
-                    "| {} | {} | {} | {:+.4} | [{:+.4}, {:+.4}] | {p} | {verdict} |",
-                    c.variant, c.metric, c.pairs, c.mean_difference, c.bootstrap_low, c.bootstrap_high
+                    "| {} | {} | {} | {} | {:+.4} | [{:+.4}, {:+.4}] | {p} | {verdict} |",
+                    c.variant, c.reference, c.metric, c.pairs, c.mean_difference, c.bootstrap_low, c.bootstrap_high
                 );
             }
         }
@@ -484,7 +488,8 @@ impl Summary {
                 verdict(a.mean >= 0.90)
             ));
         }
-        let versus: Vec<&PairedComparison> = self.paired.iter().filter(|c| c.metric == "average_final_iou").collect();
+        let versus: Vec<&PairedComparison> =
+            self.paired.iter().filter(|c| c.metric == "average_final_iou" && c.reference == reference).collect();
         if !versus.is_empty() {
             let beaten: Vec<&str> =
                 versus.iter().filter(|c| c.is_real() && c.mean_difference < 0.0).map(|c| c.variant.as_str()).collect();
@@ -643,32 +648,44 @@ fn annotation_by_scene(runs: &[FinishedRun]) -> Vec<(String, SceneValues)> {
     out.into_iter().map(|(v, counts)| (v, counts.iter().map(|c| (c.scene.clone(), c.iou())).collect())).collect()
 }
 
-/// Every other base variant against `reference` on each [`OVER_WALKS`] metric, paired by
-/// walk and seed.
+/// Every other base variant against `reference`, then every sweep point against its own
+/// variant's base, on each [`OVER_WALKS`] metric, paired by walk and seed.
 fn paired_comparisons(runs: &[FinishedRun], reference: &str) -> Vec<PairedComparison> {
-    let base: Vec<&FinishedRun> = runs.iter().filter(|r| r.plan.point == "base").collect();
-    let mut variants: Vec<&str> = Vec::new();
-    for run in &base {
-        if run.plan.variant != reference && !variants.contains(&run.plan.variant.as_str()) {
-            variants.push(&run.plan.variant);
+    let label_of = |r: &FinishedRun| {
+        if r.plan.point == "base" { r.plan.variant.clone() } else { format!("{} {}", r.plan.variant, r.plan.point) }
+    };
+    // (label, the label it is compared with), in run order.
+    let mut groups: Vec<(String, String)> = Vec::new();
+    for run in runs {
+        let against = match run.plan.point.as_str() {
+            "base" if run.plan.variant == reference => continue,
+            "base" => reference.to_owned(),
+            _ => run.plan.variant.clone(),
+        };
+        let label = label_of(run);
+        if !groups.iter().any(|(l, _)| *l == label) {
+            groups.push((label, against));
         }
     }
     let mut comparisons = Vec::new();
-    for variant in variants {
+    for (label, against) in &groups {
         for name in OVER_WALKS {
             let Some(m) = metric(name) else { continue };
-            let pairs: Vec<Pair> = base
+            let pairs: Vec<Pair> = runs
                 .iter()
-                .filter(|r| r.plan.variant == variant)
+                .filter(|r| label_of(r) == *label)
                 .filter_map(|r| {
-                    let twin = base.iter().find(|t| {
-                        t.plan.variant == reference && t.plan.walk == r.plan.walk && t.plan.seed == r.plan.seed
+                    let twin = runs.iter().find(|t| {
+                        t.plan.point == "base"
+                            && t.plan.variant == *against
+                            && t.plan.walk == r.plan.walk
+                            && t.plan.seed == r.plan.seed
                     })?;
                     let difference = (m.value)(&r.report)? - (m.value)(&twin.report)?;
                     Some(Pair { walk: r.plan.walk_name.clone(), difference })
                 })
                 .collect();
-            comparisons.extend(PairedComparison::new(variant, reference, name, &pairs));
+            comparisons.extend(PairedComparison::new(label, against, name, &pairs));
         }
     }
     comparisons

@@ -4,8 +4,9 @@
 //! annotation → image node N(F, M, V) → memory insert → K learner steps on batches the
 //! memory samples, with per-node losses fed back. Then every test frame is predicted
 //! and scored against its ground truth, overall and per scene. With `eval.continual`
-//! the test frames of every scene are also scored after the last train frame of each
-//! scene (the paper's scene-by-scene protocol), which gives the accuracy matrix.
+//! the test frames of every scene are also scored after each stage, a contiguous run of
+//! one scene's train frames (the paper's scene-by-scene protocol, with a scene the walk
+//! returns to scored at each visit), which gives the accuracy matrix.
 
 use std::fs;
 use std::io::Write;

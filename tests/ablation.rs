@@ -214,6 +214,9 @@ fn every_shipped_ablation_file_plans() {
     let dir = tempfile::tempdir().unwrap();
     for entry in std::fs::read_dir(repo_file("ablations")).unwrap() {
         let path = entry.unwrap().path();
+        if path.extension().is_none_or(|e| e != "toml") {
+            continue; // candidates/: variant configs the ablations name
+        }
         let config = AblationConfig::from_file(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         let runs = plan(&config, &repo_file("ablations"), dir.path()).unwrap();
         assert!(!runs.is_empty(), "{}", path.display());

@@ -169,7 +169,7 @@ fn over_time_plot(path: &Path, rows: &[&SummaryRow]) -> Result<()> {
                         String::new()
                     }
                 })
-                .x_desc("after the last train frame of")
+                .x_desc("after the stage of")
                 .y_desc("IoU")
                 .label_style((FONT, 12))
                 .draw()?;

@@ -307,9 +307,10 @@ impl Summary {
         let _ = writeln!(
             out,
             "Walk `{}` at {}×{}: {} train and {} test frames. Every number is mean ± sample std \
-             over seeds {:?}. Final metrics are over all test frames; the continual columns come \
-             from the accuracy matrix (IoU on every scene's test frames after the last train frame \
-             of each scene). Frames per second are of the whole online loop, with {} run(s) at once.\n",
+             over the runs (seeds {:?}, and walks where there are several). Final metrics are over \
+             all test frames; the continual columns come from the accuracy matrix (IoU on every \
+             scene's test frames after each stage, a contiguous run of one scene's train frames). \
+             Frames per second are of the whole online loop, with {} run(s) at once.\n",
             self.walk, self.width, self.height, self.train_frames, self.test_frames, self.seeds, self.jobs
         );
         if self.walks.len() > 1 {
@@ -346,7 +347,7 @@ impl Summary {
             }
             let _ = writeln!(
                 out,
-                "**{}**: rows are after the last train frame of a scene, columns the scene scored.\n",
+                "**{}**: rows are after each stage (a run of one scene's train frames), columns the scene scored.\n",
                 row.variant
             );
             let _ = writeln!(out, "| after \\ on | {} |", row.scenes.join(" | "));

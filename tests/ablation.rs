@@ -215,7 +215,7 @@ fn every_shipped_ablation_file_plans() {
     for entry in std::fs::read_dir(repo_file("ablations")).unwrap() {
         let path = entry.unwrap().path();
         if path.extension().is_none_or(|e| e != "toml") {
-            continue; // candidates/: variant configs the ablations name
+            continue; // a folder of variant configs an ablation may name
         }
         let config = AblationConfig::from_file(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         let runs = plan(&config, &repo_file("ablations"), dir.path()).unwrap();

@@ -123,7 +123,8 @@ fn main() {
                     let scores = mask.labels().iter().map(|l| f32::from(u8::from(*l == Label::Traversable))).collect();
                     let scores = imost::core::ScoreMap::new(w, h, scores).expect("mask-sized scores");
                     let path = folder.join(format!("{label}-{w}x{h}-{index:03}.png"));
-                    imost::overlay::write_overlay(&path, image, truth, &scores).expect("writes the overlay");
+                    imost::overlay::write_overlay(&path, image, Some(truth), &scores, None)
+                        .expect("writes the overlay");
                 }
                 let scores: Vec<f32> =
                     mask.labels().iter().map(|l| f32::from(u8::from(*l == Label::Traversable))).collect();

@@ -38,6 +38,14 @@ enum Command {
         /// Go on from <out>/checkpoint: the final numbers are those of an uninterrupted run.
         #[arg(long)]
         resume: bool,
+        /// Write every N-th train frame's annotation into <out>/annotations/: the image with
+        /// its footprint prompts, the annotator's mask and the ground truth.
+        #[arg(long, value_name = "N")]
+        annotations_every: Option<usize>,
+        /// Unlabelled pictures (PNG, JPEG) to predict after training, drawn into
+        /// <out>/look-at/ with the traversability and the confidence.
+        #[arg(long, value_name = "IMAGES", num_args = 1..)]
+        look_at: Vec<PathBuf>,
     },
     /// Run an ablation file (variants × sweeps × seeds on one walk) and write its report,
     /// CSV, JSON, plots and overlays. Finished runs in the results folder are reused.
@@ -56,6 +64,9 @@ enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Unlabelled pictures every run predicts and draws, beside the file's `look_at`.
+        #[arg(long, value_name = "IMAGES", num_args = 1..)]
+        look_at: Vec<PathBuf>,
     },
     /// Import a ROS1 bag or a ROS2 MCAP file into a walk: images undistorted, poses
     /// interpolated at image stamps, every frame `train` (see configs/import/).
@@ -170,16 +181,19 @@ fn keep_candle_elementwise_ops_on_one_thread() {
 
 fn dispatch(command: Command) -> anyhow::Result<()> {
     match command {
-        Command::Run { config, walk, out, quiet, checkpoint_every, resume } => {
+        Command::Run { config, walk, out, quiet, checkpoint_every, resume, annotations_every, look_at } => {
             let text = std::fs::read_to_string(&config).with_context(|| format!("cannot read {}", config.display()))?;
             let parsed = PipelineConfig::from_toml(&text, &config.display().to_string())?;
             if checkpoint_every == Some(0) {
                 anyhow::bail!("--checkpoint-every must be at least 1");
             }
-            let options = RunOptions { out: out.clone(), quiet, checkpoint_every, resume };
+            if annotations_every == Some(0) {
+                anyhow::bail!("--annotations-every must be at least 1");
+            }
+            let options = RunOptions { out: out.clone(), quiet, checkpoint_every, resume, annotations_every, look_at };
             run_and_print(&parsed, &text, &walk, &options)
         }
-        Command::Ablate { ablation, out, jobs, full, quiet } => {
+        Command::Ablate { ablation, out, jobs, full, quiet, look_at } => {
             let config = imost::ablation::AblationConfig::from_file(&ablation)?;
             let out = out.unwrap_or_else(|| {
                 PathBuf::from("results").join(if full { format!("{}-full", config.name) } else { config.name.clone() })
@@ -189,7 +203,7 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
                 Some(jobs) => jobs,
                 None => std::thread::available_parallelism().map_or(1, usize::from),
             };
-            let options = imost::ablation::AblationOptions { out: out.clone(), jobs, full, quiet };
+            let options = imost::ablation::AblationOptions { out: out.clone(), jobs, full, quiet, look_at };
             let outcome = imost::ablation::ablate(&ablation, &options)?;
             print!("{}", outcome.summary.markdown());
             println!(
@@ -271,12 +285,13 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
             let started = std::time::Instant::now();
             let summary = plan.render(&out, textures.as_deref())?;
             let seconds = started.elapsed().as_secs_f64();
-            let frames = summary.train_frames + summary.test_frames;
+            let frames = summary.train_frames + summary.test_frames + summary.probe_frames;
             println!(
-                "wrote {} ({} train + {} test frames, {w}×{h}) in {seconds:.1} s: {:.1} frames/s",
+                "wrote {} ({} train + {} test + {} probe frames, {w}×{h}) in {seconds:.1} s: {:.1} frames/s",
                 out.display(),
                 summary.train_frames,
                 summary.test_frames,
+                summary.probe_frames,
                 frames as f64 / seconds.max(1e-9)
             );
             if let Some(sheet) = contact_sheet {
@@ -300,7 +315,7 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
                 eprintln!("rendering the demo walk to {}", walk_dir.display());
             }
             imost::sim::builtin_walk("five-scenes")?.scaled(320, 240, frames_scale).render(&walk_dir, None)?;
-            let options = RunOptions { out: out.join("run"), quiet, checkpoint_every: None, resume: false };
+            let options = RunOptions { quiet, ..RunOptions::quiet(out.join("run")) };
             run_and_print(&parsed, &text, &walk_dir, &options)
         }
     }
@@ -315,6 +330,8 @@ fn check_scale(frames_scale: f64) -> anyhow::Result<()> {
 
 fn run_and_print(config: &PipelineConfig, text: &str, walk: &Path, options: &RunOptions) -> anyhow::Result<()> {
     let walk = Walk::open(walk)?;
+    // Before the config copy: a walk that cannot run leaves nothing behind.
+    imost::pipeline::check_runnable(config, &walk)?;
     write_config_copy(&options.out, text)?;
     let report = run(config, &walk, options)?;
     print!("{}", report.summary());

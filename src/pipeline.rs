@@ -8,29 +8,31 @@
 //! one scene's train frames (the paper's scene-by-scene protocol, with a scene the walk
 //! returns to scored at each visit), which gives the accuracy matrix.
 
+use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use std::time::Instant;
 
+use imost_core::confidence::{self, Calibration, Ramp};
 use imost_core::config::{Components, PipelineConfig};
 use imost_core::footprint::{FootprintParams, project_footprints};
 use imost_core::init::{SeededRng, rng_for};
-use imost_core::metrics::{BinaryMetrics, ContinualMetrics, MetricsAccumulator};
+use imost_core::metrics::{BinaryMetrics, ContinualMetrics, DECISION_THRESHOLD, MetricsAccumulator};
 use imost_core::node::{NodeStats, PixelSamples};
 use imost_core::walk::{Frame, Walk};
 use imost_core::{
     Annotator, Error, FeatureExtractor, FeatureMap, ImageNode, Label, Learner, Mask, Memory, Pose, RefineGuide,
-    Refiner, Result, ScoreMap,
+    Refiner, Result, RgbImage, ScoreMap,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::checkpoint::{self, StreamState};
-use crate::overlay::write_overlay;
+use crate::overlay::{write_annotation_overlay, write_overlay};
 use crate::report::{
-    AnnotationCounts, MemoryReport, RunReport, SceneMetrics, SelfCheck, SelfCheckScene, StageSeconds, StreamReport,
-    write_atomically,
+    AnnotationCounts, ConfidenceReport, LookAtReport, MemoryReport, RunReport, SceneMetrics, SelfCheck, SelfCheckScene,
+    StageSeconds, StreamReport, UnknownReport, UnknownShares, write_atomically,
 };
 
 /// How a run reports progress and where it writes.
@@ -44,17 +46,44 @@ pub struct RunOptions {
     pub checkpoint_every: Option<usize>,
     /// Go on from the checkpoint in `out`, if there is one.
     pub resume: bool,
+    /// Write every this many train frames' annotation into `out/annotations/`.
+    pub annotations_every: Option<usize>,
+    /// Unlabelled images to predict after training, drawn into `out/look-at/` with both
+    /// maps (`--look-at`): a person's check of the run on real pictures.
+    pub look_at: Vec<PathBuf>,
+}
+
+impl RunOptions {
+    /// A quiet run into `out`: no checkpoints, no resume, no annotation images, nothing to
+    /// look at.
+    pub fn quiet(out: impl Into<PathBuf>) -> Self {
+        Self {
+            out: out.into(),
+            quiet: true,
+            checkpoint_every: None,
+            resume: false,
+            annotations_every: None,
+            look_at: Vec::new(),
+        }
+    }
 }
 
 /// Runs `config` on `walk`: streams, learns, evaluates, and writes the results to
 /// `options.out`. Returns what `metrics.json` holds.
 pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result<RunReport> {
+    check_runnable(config, walk)?;
+    // Decoded first: a bad picture is refused before the stream, not after it.
+    let pictures = load_pictures(&options.look_at, &walk.meta.camera)?;
     let mut components = config.build()?;
     fs::create_dir_all(&options.out).map_err(|e| Error::io(&options.out, e))?;
     let test_set = TestSet::load(walk, &components, options.quiet)?;
     let stream = stream(config, walk, &mut components, &test_set, options)?;
-    let (overall, per_scene) = evaluate(config, walk, &components, &test_set, options)?;
-    let self_check = if self_checking(config, &test_set) { Some(self_check(config, walk, &components)?) } else { None };
+    let calibration = calibrate(config, components.memory.as_ref(), components.learner.as_ref())?;
+    let (overall, per_scene, confidence) = evaluate(config, walk, &components, calibration, &test_set, options)?;
+    let unknown = probe(config, walk, &components, calibration, options)?;
+    let look_at = look_at(config, &pictures, &components, calibration, options)?;
+    let self_check =
+        if self_checking(config, &test_set) { Some(self_check(config, walk, &components, calibration)?) } else { None };
     let continual = (config.eval.continual && !test_set.frames.is_empty()).then(|| {
         let mut rows = stream.stage_rows;
         rows.push(per_scene.iter().map(|s| s.metrics.clone()).collect());
@@ -85,6 +114,9 @@ pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result
         stream: stream.report,
         continual,
         self_check,
+        confidence,
+        unknown,
+        look_at,
     };
     report.write_json(&options.out.join("metrics.json"))?;
     // The run is complete: its checkpoint would only redo the end of it.
@@ -95,15 +127,40 @@ pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result
     Ok(report)
 }
 
+/// Refuses, before anything is written, a walk the run could neither learn from nor
+/// score: no frames at all, no train frames, or no test frames while the self-check is
+/// off (such runs used to exit 0 with empty metrics).
+pub fn check_runnable(config: &PipelineConfig, walk: &Walk) -> Result<()> {
+    let frames_csv = walk.root().join("frames.csv");
+    let problem = if walk.frames.is_empty() {
+        "the walk has no frames (a header and no rows)"
+    } else if walk.train_frames().next().is_none() {
+        "the walk has no train frames (split `train`): nothing to learn from"
+    } else if walk.test_frames().next().is_none() && !config.eval.self_check_on() {
+        "the walk has no test frames (split `test`) and the self-check is off (eval.holdout_every or \
+         eval.holdout_frames is 0): nothing to score"
+    } else {
+        return Ok(());
+    };
+    Err(Error::parse(frames_csv, None, None, problem))
+}
+
 /// Whether the run holds stretches out for the self-check: only on a walk with no
 /// labelled test frames, and only when `eval.holdout_every` is not 0.
 fn self_checking(config: &PipelineConfig, test_set: &TestSet) -> bool {
-    test_set.frames.is_empty() && config.eval.holdout_every > 0 && config.eval.holdout_frames > 0
+    test_set.frames.is_empty() && config.eval.self_check_on()
 }
 
-/// The self-check: the learner's (refined) prediction on every held-out train frame,
-/// against the footprints the robot left there (eq. 1's projection of its later poses).
-fn self_check(config: &PipelineConfig, walk: &Walk, components: &Components) -> Result<SelfCheck> {
+/// The self-check: the map the run reports (the learner's refined prediction, gated when
+/// the config gates) on every held-out train frame, against the footprints the robot
+/// left there (eq. 1's projection of its later poses).
+fn self_check(
+    config: &PipelineConfig,
+    walk: &Walk,
+    components: &Components,
+    calibration: Option<Calibration>,
+) -> Result<SelfCheck> {
+    let gate = calibration.filter(|_| config.confidence.gate).map(|c| Gate::of(c, config));
     let train: Vec<&Frame> = walk.train_frames().collect();
     let poses: Vec<Pose> = train.iter().map(|f| f.world_from_base).collect();
     let params = FootprintParams { d_max_m: config.online.d_max_m, footprint_width_m: walk.meta.footprint_width_m };
@@ -111,11 +168,10 @@ fn self_check(config: &PipelineConfig, walk: &Walk, components: &Components) -> 
     let mut per_scene: Vec<(SelfCheckScene, usize, f64)> = Vec::new(); // (scene, points inside, image share sum)
     for (i, frame) in train.iter().enumerate().filter(|(i, _)| config.eval.is_held_out(*i)) {
         let image = walk.load_image(frame)?;
-        let features = components.extractor.extract(&image)?;
-        let scores = components.learner.predict(&features)?;
-        let scores = match &components.refiner {
-            Some(refiner) => refiner.refine(&refiner.guide(&image, &features)?, &scores)?,
-            None => scores,
+        let maps = image_maps(predictor(components), &image, gate)?;
+        let scores = match maps.confidence {
+            Some((_, gated)) => gated,
+            None => maps.traversability,
         };
         let prompts =
             project_footprints(&meta.camera, &meta.base_from_camera, &meta.base_from_footprint, &poses, i, &params);
@@ -174,40 +230,129 @@ struct TestFrame<'w> {
     /// Index into `TestSet::scenes`.
     column: usize,
     truth: Mask,
+    /// Probe frames: the pixels no train frame shows.
+    novel: Option<Vec<bool>>,
     /// Features and the refiner's guide, kept for the repeated scoring (within the cache budget).
     cached: Option<(FeatureMap, Option<RefineGuide>)>,
 }
 
 /// What turns a test image into its prediction: the extractor, the learner as it is now,
-/// and the optional refiner.
+/// the optional refiner and, when the run gates by confidence, the calibration to gate with.
 #[derive(Clone, Copy)]
 struct Predictor<'a> {
     extractor: &'a dyn FeatureExtractor,
     learner: &'a dyn Learner,
     refiner: Option<&'a dyn Refiner>,
+    gate: Option<Gate>,
+}
+
+/// The calibration of the confidence map and its ramp.
+#[derive(Debug, Clone, Copy)]
+struct Gate {
+    calibration: Calibration,
+    ramp: Ramp,
+}
+
+impl Gate {
+    fn of(calibration: Calibration, config: &PipelineConfig) -> Self {
+        Self { calibration, ramp: config.confidence.ramp() }
+    }
+}
+
+/// One test frame's maps: the (refined) traversability and, with a calibration, the
+/// confidence and the (refined) traversability × confidence.
+struct Maps {
+    traversability: ScoreMap,
+    confidence: Option<(ScoreMap, ScoreMap)>,
+}
+
+impl Maps {
+    /// The map the run reports: the gated one when `gating` and there is one.
+    fn reported(&self, gating: bool) -> &ScoreMap {
+        match &self.confidence {
+            Some((_, gated)) if gating => gated,
+            _ => &self.traversability,
+        }
+    }
+
+    /// The overlay: `image`, its `truth` if any, the reported map and the confidence.
+    fn draw(&self, path: &Path, image: &RgbImage, truth: Option<&Mask>, gating: bool) -> Result<()> {
+        write_overlay(path, image, truth, self.reported(gating), self.confidence.as_ref().map(|(c, _)| c))
+    }
+}
+
+/// The maps of `image`, its features and the refiner's guide made here.
+fn image_maps(predictor: Predictor, image: &RgbImage, gate: Option<Gate>) -> Result<Maps> {
+    let features = predictor.extractor.extract(image)?;
+    let guide = predictor.refiner.map(|r| r.guide(image, &features)).transpose()?;
+    maps_of(predictor, &features, guide.as_ref(), gate)
+}
+
+/// The maps of one image's `features`: the (refined) traversability and, with `gate`,
+/// the confidence and the (refined) traversability × confidence.
+fn maps_of(
+    predictor: Predictor,
+    features: &FeatureMap,
+    guide: Option<&RefineGuide>,
+    gate: Option<Gate>,
+) -> Result<Maps> {
+    let refine = |scores: ScoreMap| match (predictor.refiner, guide) {
+        (Some(refiner), Some(guide)) => refiner.refine(guide, &scores),
+        _ => Ok(scores),
+    };
+    let scores = predictor.learner.predict(features)?;
+    let confidence = match gate {
+        Some(Gate { calibration, ramp }) => {
+            let errors = predictor.learner.reconstruction_error(features)?;
+            let confidence = calibration.confidence_map(&errors, ramp)?;
+            let gated: Vec<f32> = scores.values().iter().zip(confidence.values()).map(|(p, c)| p * c).collect();
+            let gated = refine(ScoreMap::new(scores.width(), scores.height(), gated)?)?;
+            Some((confidence, gated))
+        }
+        None => None,
+    };
+    Ok(Maps { traversability: refine(scores)?, confidence })
 }
 
 impl<'w> TestSet<'w> {
+    /// The labelled test frames, their features cached (they are scored once per stage).
     fn load(walk: &'w Walk, components: &Components, quiet: bool) -> Result<Self> {
-        let test: Vec<&Frame> = walk.test_frames().collect();
-        let bar = progress_bar(test.len(), "test set", quiet);
+        Self::of(walk, walk.test_frames().collect(), Some(components), quiet)
+    }
+
+    /// The labelled probe frames with their never-seen masks, scored once at the end
+    /// (nothing cached).
+    fn probes(walk: &'w Walk, quiet: bool) -> Result<Self> {
+        Self::of(walk, walk.probe_frames().collect(), None, quiet)
+    }
+
+    /// `frames` that have ground truth; with `cache_for`, their features (within the cache
+    /// budget) from its extractor and refiner.
+    fn of(walk: &'w Walk, chosen: Vec<&'w Frame>, cache_for: Option<&Components>, quiet: bool) -> Result<Self> {
+        let bar = progress_bar(chosen.len(), "test set", quiet || cache_for.is_none());
         let mut frames = Vec::new();
         let mut cached_bytes = 0usize;
-        for frame in test {
+        for frame in chosen {
             bar.inc(1);
             let Some(truth) = walk.load_mask(frame)? else {
                 continue;
             };
-            let image = walk.load_image(frame)?;
-            let features = components.extractor.extract(&image)?;
-            cached_bytes += std::mem::size_of_val(features.data());
-            let cached = if cached_bytes <= FEATURE_CACHE_BYTES {
-                let guide = components.refiner.as_ref().map(|r| r.guide(&image, &features)).transpose()?;
-                Some((features, guide))
-            } else {
-                None
+            let novel = walk.load_novel(frame)?;
+            let cached = match cache_for {
+                Some(components) if cached_bytes <= FEATURE_CACHE_BYTES => {
+                    let image = walk.load_image(frame)?;
+                    let features = components.extractor.extract(&image)?;
+                    cached_bytes += std::mem::size_of_val(features.data());
+                    if cached_bytes <= FEATURE_CACHE_BYTES {
+                        let guide = components.refiner.as_ref().map(|r| r.guide(&image, &features)).transpose()?;
+                        Some((features, guide))
+                    } else {
+                        None
+                    }
+                }
+                _ => None,
             };
-            frames.push(TestFrame { frame, column: 0, truth, cached });
+            frames.push(TestFrame { frame, column: 0, truth, novel, cached });
         }
         bar.finish_and_clear();
         // Columns in the walk's scene order, whatever order the test frames come in.
@@ -219,25 +364,22 @@ impl<'w> TestSet<'w> {
         Ok(Self { scenes, frames })
     }
 
-    /// The current learner's (refined) prediction on `test`, from cached or freshly
-    /// extracted features.
-    fn predict(&self, walk: &Walk, predictor: Predictor, test: &TestFrame) -> Result<ScoreMap> {
-        let fresh;
-        let (features, guide) = match &test.cached {
-            Some((features, guide)) => (features, guide.as_ref()),
-            None => {
-                let image = walk.load_image(test.frame)?;
-                let features = predictor.extractor.extract(&image)?;
-                let guide = predictor.refiner.map(|r| r.guide(&image, &features)).transpose()?;
-                fresh = (features, guide);
-                (&fresh.0, fresh.1.as_ref())
-            }
-        };
-        let scores = predictor.learner.predict(features)?;
-        match (predictor.refiner, guide) {
-            (Some(refiner), Some(guide)) => refiner.refine(guide, &scores),
-            _ => Ok(scores),
+    /// The current learner's maps on `test`, from cached or freshly extracted features:
+    /// with `gate`, the confidence and the gated prediction beside the plain one.
+    fn maps(&self, walk: &Walk, predictor: Predictor, test: &TestFrame, gate: Option<Gate>) -> Result<Maps> {
+        match &test.cached {
+            Some((features, guide)) => maps_of(predictor, features, guide.as_ref(), gate),
+            None => image_maps(predictor, &walk.load_image(test.frame)?, gate),
         }
+    }
+
+    /// The prediction the run reports on `test`: gated when the predictor gates.
+    fn predict(&self, walk: &Walk, predictor: Predictor, test: &TestFrame) -> Result<ScoreMap> {
+        let maps = self.maps(walk, predictor, test, predictor.gate)?;
+        Ok(match maps.confidence {
+            Some((_, gated)) => gated,
+            None => maps.traversability,
+        })
     }
 
     /// One accumulator per scene (column) of the current learner's predictions.
@@ -284,7 +426,19 @@ fn predictor(components: &Components) -> Predictor<'_> {
         extractor: &*components.extractor,
         learner: &*components.learner,
         refiner: components.refiner.as_deref(),
+        gate: None,
     }
+}
+
+/// The confidence map's calibration on the memory as it is now (see
+/// [`imost_core::confidence`]), from a generator of its own so no other draw moves.
+fn calibrate(config: &PipelineConfig, memory: &dyn Memory, learner: &dyn Learner) -> Result<Option<Calibration>> {
+    confidence::calibrate(
+        memory,
+        learner,
+        config.confidence.calibration_nodes,
+        &mut rng_for(config.seed, "confidence.calibrate"),
+    )
 }
 
 /// One train frame's features and mask, made on the preparing thread. Nothing in it
@@ -306,6 +460,8 @@ struct Preparer<'a> {
     params: FootprintParams,
     extractor: &'a dyn FeatureExtractor,
     annotator: &'a dyn Annotator,
+    /// Where to write every `n`-th train frame's annotation, if anywhere.
+    annotations: Option<(PathBuf, usize)>,
 }
 
 impl Preparer<'_> {
@@ -325,8 +481,14 @@ impl Preparer<'_> {
             i,
             &self.params,
         );
-        let mask = self.annotator.annotate(&image, &features, &prompts)?;
         let truth = self.walk.load_mask(frame)?;
+        let mask = self.annotator.annotate_with_truth(&image, &features, &prompts, truth.as_ref())?;
+        if let Some((dir, every)) = &self.annotations
+            && i.is_multiple_of(*every)
+        {
+            let path = dir.join(format!("{}_{:06}.png", frame.scene, frame.index));
+            write_annotation_overlay(&path, &image, &prompts, &mask, truth.as_ref())?;
+        }
         Ok(PreparedFrame {
             features,
             mask,
@@ -365,6 +527,14 @@ fn stream(
         params: FootprintParams { d_max_m: config.online.d_max_m, footprint_width_m: walk.meta.footprint_width_m },
         extractor: &*components.extractor,
         annotator: &*components.annotator,
+        annotations: match options.annotations_every {
+            Some(every) if every > 0 => {
+                let dir = options.out.join("annotations");
+                fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+                Some((dir, every))
+            }
+            _ => None,
+        },
     };
     let refiner = components.refiner.as_deref();
     let (memory, learner) = (&mut components.memory, &mut components.learner);
@@ -427,11 +597,14 @@ fn stream(
             // The last stage's row is the final evaluation, scored after the stream.
             if continual && stage_end[i] && i + 1 < train.len() {
                 let scoring = Instant::now();
-                let row: Vec<BinaryMetrics> = test_set
-                    .score(walk, Predictor { extractor: preparer.extractor, learner: learner.as_ref(), refiner })?
-                    .iter()
-                    .map(MetricsAccumulator::finish)
-                    .collect();
+                let gate = if config.confidence.gate {
+                    calibrate(config, memory.as_ref(), learner.as_ref())?.map(|c| Gate::of(c, config))
+                } else {
+                    None
+                };
+                let predictor = Predictor { extractor: preparer.extractor, learner: learner.as_ref(), refiner, gate };
+                let row: Vec<BinaryMetrics> =
+                    test_set.score(walk, predictor)?.iter().map(MetricsAccumulator::finish).collect();
                 evaluation_seconds += scoring.elapsed().as_secs_f64();
                 stages.push(frame.scene.clone());
                 stage_ends.push(i + 1);
@@ -456,6 +629,14 @@ fn stream(
             }
         }
         bar.finish_and_clear();
+        // A ceiling's offline training on what the memory holds (`online.final_steps`,
+        // 0 in every method), before the final evaluation.
+        if config.online.final_steps > 0 {
+            let training = Instant::now();
+            learner_pool
+                .install(|| learning.train_steps(config.online.final_steps, memory.as_mut(), learner.as_mut()))?;
+            learning.stage_seconds.learn += training.elapsed().as_secs_f64();
+        }
         // The online loop's own time: the stage evaluations and checkpoints are not part of it.
         let seconds = (seconds_before + started.elapsed().as_secs_f64() - evaluation_seconds).max(0.0);
         Ok(StreamOutcome {
@@ -569,7 +750,15 @@ impl<'c> Learning<'c> {
             let line = serde_json::json!({ "frame": frame.index, "event": event });
             writeln!(self.events, "{line}").map_err(|e| Error::io(&self.events_path, e))?;
         }
-        for _ in 0..self.online.steps_per_frame {
+        self.train_steps(self.online.steps_per_frame, memory, learner)?;
+        self.stage_seconds.learn += started.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    /// `steps` learner steps on batches the memory samples, with per-node losses fed
+    /// back; stops early on an empty memory.
+    fn train_steps(&mut self, steps: usize, memory: &mut dyn Memory, learner: &mut dyn Learner) -> Result<()> {
+        for _ in 0..steps {
             let report = {
                 let batch = memory.sample(self.online.batch_nodes, &mut self.sample_rng);
                 if batch.is_empty() {
@@ -581,7 +770,6 @@ impl<'c> Learning<'c> {
             self.final_loss = Some(report.loss);
             self.steps += 1;
         }
-        self.stage_seconds.learn += started.elapsed().as_secs_f64();
         Ok(())
     }
 
@@ -646,13 +834,16 @@ impl<'c> Learning<'c> {
     }
 }
 
-type Evaluation = (BinaryMetrics, Vec<SceneMetrics>);
+type Evaluation = (BinaryMetrics, Vec<SceneMetrics>, Option<ConfidenceReport>);
 
-/// The final evaluation: overall, per scene, and the overlays.
+/// The final evaluation: overall, per scene, the confidence map's report and the
+/// overlays. With a calibration both maps are scored, the plain and the gated one; the
+/// run reports the one `confidence.gate` names.
 fn evaluate(
     config: &PipelineConfig,
     walk: &Walk,
     components: &Components,
+    calibration: Option<Calibration>,
     test_set: &TestSet,
     options: &RunOptions,
 ) -> Result<Evaluation> {
@@ -660,16 +851,38 @@ fn evaluate(
     if config.eval.overlays_per_scene > 0 && !test_set.frames.is_empty() {
         fs::create_dir_all(&overlays).map_err(|e| Error::io(&overlays, e))?;
     }
+    let both = calibration.map(|c| Gate::of(c, config));
+    let gating = config.confidence.gate && both.is_some();
     let mut columns = vec![(0usize, MetricsAccumulator::new()); test_set.scenes.len()];
+    // The map the run does not report (the reported one pools into `overall` below):
+    // the plain one when gating, else the gated one, if there is a calibration.
+    let mut unreported = MetricsAccumulator::new();
+    // Σ confidence and pixel count over test pixels labelled traversable, then not.
+    let mut confidence_sums = [(0.0f64, 0u64); 2];
     let bar = progress_bar(test_set.frames.len(), "evaluate", options.quiet);
     for test in &test_set.frames {
         bar.inc(1);
-        let prediction = test_set.predict(walk, predictor(components), test)?;
+        let maps = test_set.maps(walk, predictor(components), test, both)?;
+        let labels = test.truth.labels();
+        if let Some((confidence, gated_map)) = &maps.confidence {
+            let other = if gating { &maps.traversability } else { gated_map };
+            unreported.push(other.values(), labels)?;
+            for (label, c) in labels.iter().zip(confidence.values()) {
+                let at = match label {
+                    Label::Traversable => 0,
+                    Label::NotTraversable => 1,
+                    Label::Unknown => continue,
+                };
+                confidence_sums[at].0 += f64::from(*c);
+                confidence_sums[at].1 += 1;
+            }
+        }
+        let reported = maps.reported(gating);
         let (count, acc) = &mut columns[test.column];
-        acc.push(prediction.values(), test.truth.labels())?;
+        acc.push(reported.values(), labels)?;
         if *count < config.eval.overlays_per_scene {
             let name = format!("{}_{:06}.png", sanitise(&test.frame.scene), test.frame.index);
-            write_overlay(&overlays.join(name), &walk.load_image(test.frame)?, &test.truth, &prediction)?;
+            maps.draw(&overlays.join(name), &walk.load_image(test.frame)?, Some(&test.truth), gating)?;
         }
         *count += 1;
     }
@@ -684,7 +897,167 @@ fn evaluate(
             SceneMetrics { scene: scene.clone(), test_frames: *test_frames, metrics: acc.finish() }
         })
         .collect();
-    Ok((overall.finish(), per_scene))
+    let overall = overall.finish();
+    let unreported = calibration.is_some().then(|| unreported.finish());
+    let (ungated, gated) = match unreported {
+        Some(plain) if gating => (plain, Some(overall.clone())),
+        gated => (overall.clone(), gated),
+    };
+    let mean = |(sum, n): (f64, u64)| (n > 0).then(|| sum / n as f64);
+    let confidence = (!test_set.frames.is_empty()).then(|| ConfidenceReport {
+        k: config.confidence.k,
+        start: config.confidence.start,
+        gate: config.confidence.gate,
+        calibration,
+        mean_on_traversable: mean(confidence_sums[0]),
+        mean_on_not_traversable: mean(confidence_sums[1]),
+        ungated,
+        gated,
+    });
+    Ok((overall, per_scene, confidence))
+}
+
+/// Never-seen, non-traversable pixels and how many a map calls traversable, in probes of
+/// visited scenes (0) and of unvisited ones (1).
+#[derive(Default)]
+struct UnknownCounts {
+    pixels: [u64; 2],
+    called_traversable: [u64; 2],
+}
+
+impl UnknownCounts {
+    /// Counts the pixels `never_seen` (indices into `scores`).
+    fn push(&mut self, never_seen: &[usize], scores: &[f32], unvisited: bool) {
+        let at = usize::from(unvisited);
+        self.pixels[at] += never_seen.len() as u64;
+        self.called_traversable[at] += never_seen.iter().filter(|&&i| scores[i] >= DECISION_THRESHOLD).count() as u64;
+    }
+
+    fn shares(&self) -> UnknownShares {
+        let share = |called: u64, pixels: u64| (pixels > 0).then(|| called as f64 / pixels as f64);
+        UnknownShares {
+            all: share(self.called_traversable.iter().sum(), self.pixels.iter().sum()),
+            visited_scenes: share(self.called_traversable[0], self.pixels[0]),
+            unvisited_scenes: share(self.called_traversable[1], self.pixels[1]),
+        }
+    }
+}
+
+/// The probe frames (issue 18's test of the unknown): what share of the never-seen,
+/// non-traversable pixels each map calls traversable, and both maps' metrics on every
+/// probe pixel; the first `eval.overlays_per_scene` probes of each scene are drawn.
+fn probe(
+    config: &PipelineConfig,
+    walk: &Walk,
+    components: &Components,
+    calibration: Option<Calibration>,
+    options: &RunOptions,
+) -> Result<Option<UnknownReport>> {
+    let probes = TestSet::probes(walk, options.quiet)?;
+    if probes.frames.is_empty() {
+        return Ok(None);
+    }
+    let visited: BTreeSet<&str> = walk.train_frames().map(|f| f.scene.as_str()).collect();
+    let both = calibration.map(|c| Gate::of(c, config));
+    let gating = config.confidence.gate && both.is_some();
+    let overlays = options.out.join("overlays");
+    if config.eval.overlays_per_scene > 0 {
+        fs::create_dir_all(&overlays).map_err(|e| Error::io(&overlays, e))?;
+    }
+    let (mut plain, mut gated) = (UnknownCounts::default(), UnknownCounts::default());
+    let (mut plain_metrics, mut gated_metrics) = (MetricsAccumulator::new(), MetricsAccumulator::new());
+    let mut confidence_sum = (0.0f64, 0u64);
+    let mut drawn: BTreeMap<&str, usize> = BTreeMap::new();
+    for test in &probes.frames {
+        let maps = probes.maps(walk, predictor(components), test, both)?;
+        let labels = test.truth.labels();
+        let unvisited = !visited.contains(test.frame.scene.as_str());
+        // The never-seen, non-traversable pixels (none without a novel mask).
+        let never_seen: Vec<usize> = test.novel.as_ref().map_or_else(Vec::new, |novel| {
+            (0..labels.len()).filter(|&i| novel.get(i) == Some(&true) && labels[i] == Label::NotTraversable).collect()
+        });
+        plain_metrics.push(maps.traversability.values(), labels)?;
+        plain.push(&never_seen, maps.traversability.values(), unvisited);
+        if let Some((confidence, gated_map)) = &maps.confidence {
+            gated_metrics.push(gated_map.values(), labels)?;
+            gated.push(&never_seen, gated_map.values(), unvisited);
+            confidence_sum.0 += never_seen.iter().map(|&i| f64::from(confidence.values()[i])).sum::<f64>();
+            confidence_sum.1 += never_seen.len() as u64;
+        }
+        let count = drawn.entry(test.frame.scene.as_str()).or_default();
+        if *count < config.eval.overlays_per_scene {
+            let name = format!("probe_{}_{:06}.png", sanitise(&test.frame.scene), test.frame.index);
+            maps.draw(&overlays.join(name), &walk.load_image(test.frame)?, Some(&test.truth), gating)?;
+        }
+        *count += 1;
+    }
+    Ok(Some(UnknownReport {
+        frames: probes.frames.len(),
+        pixels_in_visited_scenes: plain.pixels[0],
+        pixels_in_unvisited_scenes: plain.pixels[1],
+        gate: config.confidence.gate,
+        ungated: plain.shares(),
+        gated: calibration.is_some().then(|| gated.shares()),
+        mean_confidence: (confidence_sum.1 > 0).then(|| confidence_sum.0 / confidence_sum.1 as f64),
+        ungated_metrics: plain_metrics.finish(),
+        gated_metrics: calibration.is_some().then(|| gated_metrics.finish()),
+    }))
+}
+
+/// The `--look-at` pictures, decoded and brought to the walk's camera size (scaled to
+/// cover it, the overhang cropped evenly), with their file stems.
+fn load_pictures(paths: &[PathBuf], camera: &imost_core::geometry::PinholeCamera) -> Result<Vec<(String, RgbImage)>> {
+    let mut pictures: Vec<(String, RgbImage)> = Vec::new();
+    for path in paths {
+        let decoded = image::open(path).map_err(|e| match e {
+            image::ImageError::IoError(io) => Error::io(path, io),
+            other => Error::parse(path, None, None, format!("--look-at: cannot decode the image: {other}")),
+        })?;
+        let fitted = decoded.resize_to_fill(camera.width, camera.height, image::imageops::FilterType::Triangle);
+        let stem = path.file_stem().map_or_else(|| "image".to_owned(), |s| sanitise(&s.to_string_lossy()));
+        let mut name = stem.clone();
+        let mut k = 1;
+        while pictures.iter().any(|(n, _)| *n == name) {
+            k += 1;
+            name = format!("{stem}-{k}");
+        }
+        pictures.push((name, fitted.to_rgb8()));
+    }
+    Ok(pictures)
+}
+
+/// The `--look-at` pictures predicted by the trained learner: drawn into `look-at/`
+/// (image, the reported traversability, the confidence) and summarised.
+fn look_at(
+    config: &PipelineConfig,
+    pictures: &[(String, RgbImage)],
+    components: &Components,
+    calibration: Option<Calibration>,
+    options: &RunOptions,
+) -> Result<Vec<LookAtReport>> {
+    if pictures.is_empty() {
+        return Ok(Vec::new());
+    }
+    let folder = options.out.join("look-at");
+    fs::create_dir_all(&folder).map_err(|e| Error::io(&folder, e))?;
+    let gate = calibration.map(|c| Gate::of(c, config));
+    let predictor = predictor(components);
+    let mut reports = Vec::new();
+    for (name, image) in pictures {
+        let maps = image_maps(predictor, image, gate)?;
+        maps.draw(&folder.join(format!("{name}.png")), image, None, config.confidence.gate)?;
+        let mean = |values: &[f32]| values.iter().map(|v| f64::from(*v)).sum::<f64>() / values.len().max(1) as f64;
+        let values = maps.reported(config.confidence.gate).values();
+        let confidence = maps.confidence.as_ref().map(|(c, _)| c);
+        reports.push(LookAtReport {
+            image: name.clone(),
+            called_traversable: values.iter().filter(|v| **v >= DECISION_THRESHOLD).count() as f64
+                / values.len().max(1) as f64,
+            mean_traversability: mean(values),
+            mean_confidence: confidence.map(|c| mean(c.values())),
+        });
+    }
+    Ok(reports)
 }
 
 /// A scene label as a file-name part.

@@ -3,7 +3,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use imost_core::metrics::{BinaryMetrics, ContinualMetrics};
+use imost_core::metrics::{BinaryMetrics, Confusion, ContinualMetrics};
 use imost_core::{ClusterSummary, Error, Label, Result};
 
 /// Metrics on the test frames of one scene.
@@ -69,41 +69,30 @@ impl RunReport {
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct AnnotationCounts {
     pub scene: String,
-    pub true_positive: u64,
-    pub false_positive: u64,
-    pub false_negative: u64,
-    pub true_negative: u64,
+    #[serde(flatten)]
+    pub counts: Confusion,
 }
 
 impl AnnotationCounts {
     /// Counts `mask` (traversable or not) against `truth`; pixels of unknown truth are skipped.
     pub fn add(&mut self, mask: &[Label], truth: &[Label]) {
         for (m, t) in mask.iter().zip(truth) {
-            let predicted = *m == Label::Traversable;
-            match (predicted, *t) {
-                (true, Label::Traversable) => self.true_positive += 1,
-                (true, Label::NotTraversable) => self.false_positive += 1,
-                (false, Label::Traversable) => self.false_negative += 1,
-                (false, Label::NotTraversable) => self.true_negative += 1,
-                (_, Label::Unknown) => {}
+            if *t != Label::Unknown {
+                self.counts.add(*m == Label::Traversable, *t == Label::Traversable);
             }
         }
     }
 
-    fn ratio(numerator: u64, denominator: u64) -> Option<f64> {
-        (denominator > 0).then(|| numerator as f64 / denominator as f64)
-    }
-
     pub fn iou(&self) -> Option<f64> {
-        Self::ratio(self.true_positive, self.true_positive + self.false_positive + self.false_negative)
+        self.counts.iou()
     }
 
     pub fn precision(&self) -> Option<f64> {
-        Self::ratio(self.true_positive, self.true_positive + self.false_positive)
+        self.counts.precision()
     }
 
     pub fn recall(&self) -> Option<f64> {
-        Self::ratio(self.true_positive, self.true_positive + self.false_negative)
+        self.counts.recall()
     }
 }
 
@@ -155,6 +144,102 @@ pub struct RunReport {
     /// The self-check, when the walk has no labelled test frames.
     #[serde(default)]
     pub self_check: Option<SelfCheck>,
+    /// The confidence map on the test frames, when the walk has them.
+    #[serde(default)]
+    pub confidence: Option<ConfidenceReport>,
+    /// What the run makes of what no train frame showed, when the walk has probe frames.
+    #[serde(default)]
+    pub unknown: Option<UnknownReport>,
+    /// The `--look-at` pictures, in the order given.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub look_at: Vec<LookAtReport>,
+}
+
+/// One unlabelled `--look-at` picture as the trained run sees it (drawn in
+/// `look-at/<image>.png`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LookAtReport {
+    /// The overlay's name: the file stem.
+    pub image: String,
+    /// Share of pixels the reported map calls traversable (score ≥ 0.5).
+    pub called_traversable: f64,
+    pub mean_traversability: f64,
+    /// Mean confidence, when the memory calibrated one.
+    pub mean_confidence: Option<f64>,
+}
+
+/// The probe frames (split `probe`): of the pixels whose material no train frame showed
+/// and that are not traversable, the share each map calls traversable (score ≥ 0.5);
+/// lower is better. Split by whether the walk visits the probe's scene at all.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct UnknownReport {
+    pub frames: usize,
+    /// Never-seen, non-traversable pixels in probes of scenes the walk visits.
+    pub pixels_in_visited_scenes: u64,
+    /// The same in probes of scenes no train frame visits.
+    pub pixels_in_unvisited_scenes: u64,
+    /// Whether the run reports the gated map.
+    pub gate: bool,
+    /// The learner's (refined) traversability.
+    pub ungated: UnknownShares,
+    /// The (refined) traversability × confidence, when there is a calibration.
+    pub gated: Option<UnknownShares>,
+    /// Mean confidence over those pixels.
+    pub mean_confidence: Option<f64>,
+    /// Each map against ground truth on every labelled probe pixel.
+    pub ungated_metrics: BinaryMetrics,
+    pub gated_metrics: Option<BinaryMetrics>,
+}
+
+/// Shares of never-seen, non-traversable pixels called traversable; `None` where there
+/// were none.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct UnknownShares {
+    pub all: Option<f64>,
+    pub visited_scenes: Option<f64>,
+    pub unvisited_scenes: Option<f64>,
+}
+
+impl UnknownReport {
+    /// The shares of the map the run reports.
+    pub fn reported(&self) -> &UnknownShares {
+        match &self.gated {
+            Some(gated) if self.gate => gated,
+            _ => &self.ungated,
+        }
+    }
+
+    /// The probe metrics of the map the run reports.
+    pub fn reported_metrics(&self) -> &BinaryMetrics {
+        match &self.gated_metrics {
+            Some(gated) if self.gate => gated,
+            _ => &self.ungated_metrics,
+        }
+    }
+}
+
+/// The confidence map from the reconstruction error on the test frames (see
+/// [`imost_core::confidence`]): its calibration, how confident it is on each class and
+/// the test metrics of both the learner's traversability and the gated map.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ConfidenceReport {
+    pub k: f64,
+    /// Where the fall starts, σ above μ.
+    #[serde(default)]
+    pub start: f64,
+    /// Whether the run reports the gated map (`overall`, `per_scene` and the stages).
+    pub gate: bool,
+    /// μ and σ of r over the memory's traversable pixels at the end of the stream;
+    /// `None` when the memory held none, and then there is no confidence map.
+    pub calibration: Option<imost_core::confidence::Calibration>,
+    /// Mean confidence over test pixels labelled traversable.
+    pub mean_on_traversable: Option<f64>,
+    /// Mean confidence over test pixels labelled not traversable.
+    pub mean_on_not_traversable: Option<f64>,
+    /// The learner's (refined) traversability on every test pixel.
+    pub ungated: BinaryMetrics,
+    /// The (refined) traversability × confidence on every test pixel.
+    pub gated: Option<BinaryMetrics>,
 }
 
 impl RunReport {
@@ -170,23 +255,28 @@ impl RunReport {
     pub fn summary(&self) -> String {
         let mut out = String::new();
         let _ = writeln!(out, "{} on {} (seed {})", self.config, self.walk, self.seed);
+        // Both classes side by side: a map that calls everything traversable shows a
+        // recall of 1 on ground, 0 elsewhere, and an mIoU of at most one half.
         let _ = writeln!(
             out,
-            "{:<16} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7}",
-            "test set", "AUROC", "beta", "F1", "prec", "recall", "IoU"
+            "{:<16} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7}",
+            "test set", "AUROC", "beta", "F1", "prec", "rec T", "rec N", "IoU T", "IoU N", "mIoU"
         );
         let mut row = |name: &str, m: &BinaryMetrics| {
             let f = |v: Option<f64>| v.map_or_else(|| "-".to_owned(), |v| format!("{v:.4}"));
             let _ = writeln!(
                 out,
-                "{:<16} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7}",
+                "{:<16} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7}",
                 name,
                 f(m.auroc),
                 f(m.beta),
                 f(m.f1),
                 f(m.precision),
                 f(m.recall),
-                f(m.iou)
+                f(m.recall_not_traversable),
+                f(m.iou),
+                f(m.iou_not_traversable),
+                f(m.miou)
             );
         };
         row("all", &self.overall);
@@ -195,6 +285,47 @@ impl RunReport {
         }
         if let Some(annotation) = &self.annotation {
             row("annotation", annotation);
+        }
+        if self.overall.positives + self.overall.negatives > 0 {
+            let f = |v: Option<f64>| v.map_or_else(|| "-".to_owned(), |v| format!("{v:.4}"));
+            let (p, n) = (self.overall.positives, self.overall.negatives);
+            let (all, none) = (Confusion::everything_traversable(p, n), Confusion::nothing_traversable(p, n));
+            let _ = writeln!(
+                out,
+                "floors on these pixels: everything traversable IoU {}, mIoU {}; nothing traversable mIoU {}",
+                f(all.iou()),
+                f(all.miou()),
+                f(none.miou())
+            );
+        }
+        if let Some(confidence) = &self.confidence {
+            let f = |v: Option<f64>| v.map_or_else(|| "-".to_owned(), |v| format!("{v:.3}"));
+            let gated = confidence.gated.as_ref();
+            let _ = writeln!(
+                out,
+                "confidence (k {}{}): {} on ground, {} elsewhere; ECE {}; gated map IoU {}, ECE {}",
+                confidence.k,
+                if confidence.gate { ", gating" } else { "" },
+                f(confidence.mean_on_traversable),
+                f(confidence.mean_on_not_traversable),
+                f(confidence.ungated.ece),
+                f(gated.and_then(|g| g.iou)),
+                f(gated.and_then(|g| g.ece))
+            );
+        }
+        if let Some(unknown) = &self.unknown {
+            let f = |v: Option<f64>| v.map_or_else(|| "-".to_owned(), |v| format!("{v:.3}"));
+            let shares = |s: &UnknownShares| {
+                format!("{} (in visited scenes {}, unvisited {})", f(s.all), f(s.visited_scenes), f(s.unvisited_scenes))
+            };
+            let _ = writeln!(
+                out,
+                "never seen ({} probe frames, {} px not traversable): called traversable {}; gated {}",
+                unknown.frames,
+                unknown.pixels_in_visited_scenes + unknown.pixels_in_unvisited_scenes,
+                shares(&unknown.ungated),
+                unknown.gated.as_ref().map_or_else(|| "-".to_owned(), shares)
+            );
         }
         if let Some(check) = &self.self_check {
             let f = |v: Option<f64>| v.map_or_else(|| "-".to_owned(), |v| format!("{v:.3}"));

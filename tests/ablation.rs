@@ -14,7 +14,7 @@ use common::repo_file;
 
 /// A small walk (2 train frames and 2 test frames per scene at 64×48), a fast variant
 /// (FIFO + WVN's MLP on footprint labels) and an ablation over it with two seeds and a
-/// one-point sweep: four runs.
+/// one-point sweep: four runs, each looking at one unlabelled picture.
 fn setup(dir: &Path) -> PathBuf {
     let walk = dir.join("walk");
     imost::sim::builtin_walk("five-scenes").unwrap().scaled(64, 48, 0.02).render(&walk, None).unwrap();
@@ -22,10 +22,11 @@ fn setup(dir: &Path) -> PathBuf {
         .unwrap()
         .replace("steps_per_frame = 2", "steps_per_frame = 1\npixels_per_node = 128");
     std::fs::write(dir.join("fast.toml"), variant).unwrap();
+    image::RgbImage::from_pixel(90, 60, image::Rgb([90, 140, 60])).save(dir.join("picture.png")).unwrap();
     let ablation = dir.join("ablation.toml");
     std::fs::write(
         &ablation,
-        "name = \"small\"\nseeds = [0, 1]\n[walk]\npath = \"walk\"\n[[variant]]\nconfig = \"fast.toml\"\n\
+        "name = \"small\"\nseeds = [0, 1]\nlook_at = [\"picture.png\"]\n[walk]\npath = \"walk\"\n[[variant]]\nconfig = \"fast.toml\"\n\
          [[sweep]]\nvariant = \"wvn-fifo\"\nkey = \"memory.capacity\"\nvalues = [3]\n",
     )
     .unwrap();
@@ -33,7 +34,7 @@ fn setup(dir: &Path) -> PathBuf {
 }
 
 fn options(out: &Path, jobs: usize) -> AblationOptions {
-    AblationOptions { out: out.to_owned(), jobs, full: false, quiet: true }
+    AblationOptions { out: out.to_owned(), jobs, full: false, quiet: true, look_at: Vec::new() }
 }
 
 /// A run's numbers without its timing.
@@ -70,6 +71,9 @@ fn numbers_do_not_depend_on_parallelism_and_finished_runs_are_not_redone() {
     let ablation = setup(dir.path());
     let parallel = ablate(&ablation, &options(&dir.path().join("two"), 2)).unwrap();
     assert_eq!((parallel.runs.len(), parallel.ran()), (4, 4));
+    assert!(
+        parallel.runs.iter().all(|r| r.report.look_at.len() == 1 && r.plan.dir.join("look-at/picture.png").is_file())
+    );
 
     // Again into the same folder: nothing is run, the numbers are the same.
     let resumed = ablate(&ablation, &options(&dir.path().join("two"), 2)).unwrap();
@@ -97,20 +101,57 @@ fn numbers_do_not_depend_on_parallelism_and_finished_runs_are_not_redone() {
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(report.contains("| wvn-fifo |") && report.contains("## Sweep of `memory.capacity`"), "{report}");
     assert!(report.contains("| after \\ on | park | brick_road | indoor | street | gravel_road |"), "{report}");
+    // Annotation per scene: the base variant; a memory sweep point leaves the masks as they are.
+    let annotation = report.split("## Annotation IoU per scene").nth(1).expect("an annotation section");
+    let annotation = annotation.split("\n## ").next().unwrap_or_default();
+    assert!(annotation.contains("\n| wvn-fifo |"), "{annotation}");
+    assert!(!annotation.contains("memory.capacity"), "{annotation}");
     let runs_csv = std::fs::read_to_string(out.join("runs.csv")).unwrap();
     assert_eq!(runs_csv.lines().count(), 1 + 4);
-    assert!(runs_csv.starts_with("variant,point,seed,walk,auroc,beta,f1,precision,recall,iou,average_final_iou"));
+    assert!(runs_csv.starts_with(
+        "variant,point,seed,walk,auroc,beta,f1,precision,recall,iou,recall_not_traversable,iou_not_traversable,miou,ece,gated_iou"
+    ));
+    // Both classes: every run's mIoU is the mean of its two class IoUs.
+    let header: Vec<&str> = runs_csv.lines().next().unwrap().split(',').collect();
+    let column = |name: &str| header.iter().position(|c| *c == name).unwrap();
+    for line in runs_csv.lines().skip(1) {
+        let value = |name: &str| -> f64 { line.split(',').nth(column(name)).unwrap().parse().unwrap() };
+        let mean = (value("iou") + value("iou_not_traversable")) / 2.0;
+        assert!((value("miou") - mean).abs() < 1e-9, "{line}");
+    }
+    // The floors of the walk, from its test pixels: calling everything traversable
+    // scores the traversable share as IoU and half of it as mIoU; nothing, 0 and the rest.
+    let floors = report.split("## Floors").nth(1).expect("a floors section");
+    let row = floors.lines().skip_while(|l| !l.starts_with("|---")).nth(1).unwrap_or_else(|| panic!("{floors}"));
+    let cells: Vec<f64> = row.split('|').skip(2).filter_map(|c| c.trim().parse().ok()).collect();
+    let [all_iou, _, all_miou, none_iou, none_miou] = cells[..] else { panic!("{row}") };
+    assert!((all_miou - all_iou / 2.0).abs() < 1e-4 && none_iou == 0.0, "{row}");
+    assert!((none_miou - (1.0 - all_iou) / 2.0).abs() < 1e-4, "{row}");
+    assert!(report.contains("A default moves only when its `miou` gain"), "{report}");
+    // Every run reports its calibration error.
+    let ece_column = runs_csv.lines().next().unwrap().split(',').position(|c| c == "ece").unwrap();
+    for line in runs_csv.lines().skip(1) {
+        let ece: f64 = line.split(',').nth(ece_column).unwrap().parse().unwrap_or_else(|e| panic!("{line}: {e}"));
+        assert!((0.0..=1.0).contains(&ece), "{line}");
+    }
     let summary_csv = std::fs::read_to_string(out.join("summary.csv")).unwrap();
     assert_eq!(summary_csv.lines().count(), 1 + 2);
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
     assert_eq!(json["runs"].as_array().map(Vec::len), Some(4));
-    for plot in
-        ["plots/sweep-memory.capacity.png", "plots/iou-over-time.png", "plots/matrix-wvn-fifo.png", "overlays.png"]
-    {
+    for plot in [
+        "plots/sweep-memory.capacity.png",
+        "plots/iou-over-time.png",
+        "plots/matrix-wvn-fifo.png",
+        "plots/reliability.png",
+        "overlays.png",
+    ] {
         let image = image::open(out.join(plot)).unwrap_or_else(|e| panic!("{plot}: {e}"));
         assert!(image.width() > 100 && image.height() > 20, "{plot}");
     }
+    // The picture looked at, per variant: image | prediction | confidence at half size.
+    let look_at = image::open(out.join("look-at.png")).unwrap();
+    assert!([2 * 64 / 2, 3 * 64 / 2].contains(&look_at.width()), "{}", look_at.width());
 }
 
 #[test]
@@ -221,9 +262,9 @@ fn every_shipped_ablation_file_plans() {
         let runs = plan(&config, &repo_file("ablations"), dir.path()).unwrap();
         assert!(!runs.is_empty(), "{}", path.display());
     }
-    // The benchmark: 7 variants × 3 seeds × 5 test walks, compared with imost-embedded.
+    // The benchmark: 7 variants and 2 ceilings × 3 seeds × 5 test walks, compared with imost-embedded.
     let benchmark = AblationConfig::from_file(&repo_file("ablations/benchmark.toml")).unwrap();
     assert_eq!(benchmark.walk_names(), ["test-0", "test-1", "test-2", "test-3", "test-4"]);
-    assert_eq!(plan(&benchmark, &repo_file("ablations"), dir.path()).unwrap().len(), 105);
+    assert_eq!(plan(&benchmark, &repo_file("ablations"), dir.path()).unwrap().len(), 135);
     assert_eq!(benchmark.reference.as_deref(), Some("imost-embedded"));
 }

@@ -47,38 +47,44 @@ fn backends_outside_this_build_name_their_feature() {
 }
 
 /// Every linked backend runs both learners through the whole online loop, and the
-/// numbers agree with candle's to the conformance suite's tolerance.
+/// numbers agree with candle's to the conformance suite's tolerance, the confidence
+/// map's calibration included.
 #[test]
 fn every_linked_backend_runs_the_pipeline_like_candle() {
     let dir = tempfile::tempdir().unwrap();
     let walk = Walk::open(&common::tiny_walk(dir.path())).unwrap();
     for learner in ["wvn_mlp", "imost_vae"] {
-        let reference = run(
-            &config_on("candle", learner),
-            &walk,
-            &RunOptions {
-                out: dir.path().join(format!("candle-{learner}")),
-                quiet: true,
-                checkpoint_every: None,
-                resume: false,
-            },
-        )
-        .unwrap();
+        let reference =
+            run(&config_on("candle", learner), &walk, &RunOptions::quiet(dir.path().join(format!("candle-{learner}"))))
+                .unwrap();
         for backend in imost::learners::linked_backends().into_iter().filter(|b| b.as_str() != "candle") {
             let report = run(
                 &config_on(backend.as_str(), learner),
                 &walk,
-                &RunOptions {
-                    out: dir.path().join(format!("{backend}-{learner}")),
-                    quiet: true,
-                    checkpoint_every: None,
-                    resume: false,
-                },
+                &RunOptions::quiet(dir.path().join(format!("{backend}-{learner}"))),
             )
             .unwrap();
             let (auroc_a, auroc_b) = (reference.overall.auroc.unwrap(), report.overall.auroc.unwrap());
             assert!((auroc_a - auroc_b).abs() < 0.01, "{learner} on {backend}: AUROC {auroc_b} vs candle {auroc_a}");
             assert_eq!(report.stream.learner_steps, reference.stream.learner_steps);
+            // The confidence map's calibration is the reconstruction error's, so it too
+            // must agree: μ and σ within 5 %, the mean confidences within 0.02.
+            let (a, b) = (reference.confidence.as_ref().unwrap(), report.confidence.as_ref().unwrap());
+            let (ca, cb) = (a.calibration.unwrap(), b.calibration.unwrap());
+            // IDM draws by loss, so a backend's last digits may swap a calibration node.
+            let pixels = (ca.pixels as f64, cb.pixels as f64);
+            assert!((pixels.0 - pixels.1).abs() <= 0.1 * pixels.0, "{learner} on {backend}: {pixels:?} pixels");
+            for (what, x, y) in [("μ", ca.mean, cb.mean), ("σ", ca.std, cb.std)] {
+                assert!((x - y).abs() <= 0.05 * x.abs().max(1e-6), "{learner} on {backend}: {what} {y} vs candle {x}");
+            }
+            for (x, y) in
+                [(a.mean_on_traversable, b.mean_on_traversable), (a.mean_on_not_traversable, b.mean_on_not_traversable)]
+            {
+                assert!(
+                    (x.unwrap() - y.unwrap()).abs() < 0.02,
+                    "{learner} on {backend}: confidence {y:?} vs candle {x:?}"
+                );
+            }
         }
     }
 }
@@ -101,12 +107,7 @@ fn fastsam_runs_the_pipeline_where_the_ort_runtime_is_linked() {
     }
     let dir = tempfile::tempdir().unwrap();
     let walk = Walk::open(&common::tiny_walk(dir.path())).unwrap();
-    let report = run(
-        &config,
-        &walk,
-        &RunOptions { out: dir.path().join("fastsam"), quiet: true, checkpoint_every: None, resume: false },
-    )
-    .unwrap();
+    let report = run(&config, &walk, &RunOptions::quiet(dir.path().join("fastsam"))).unwrap();
     assert!(report.stream.learner_steps > 0, "FastSAM's masks fed the learner");
     assert!(report.overall.auroc.is_some());
 }

@@ -60,6 +60,7 @@ fn list_shows_every_plugin_sorted_per_trait() {
             "  fastsam",
             "  felzenszwalb_prompt",
             "  footprint",
+            "  ground_truth",
             "  knn",
             "  slic",
             "Memory",
@@ -89,10 +90,13 @@ fn run_writes_metrics_events_weights_and_overlays() {
         "--out",
         out.to_str().unwrap(),
         "--quiet",
+        "--annotations-every",
+        "3",
     ]);
     assert!(output.status.success(), "{}", stderr(&output));
     let stdout = String::from_utf8_lossy(&output.stdout);
     assert!(stdout.contains("AUROC") && stdout.contains("gravel_road"), "{stdout}");
+    assert!(stdout.contains("confidence (k 2):") && stdout.contains("gated map IoU 0."), "{stdout}");
 
     let metrics: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("metrics.json")).unwrap()).unwrap();
     let auroc = metrics["overall"]["auroc"].as_f64().expect("an AUROC");
@@ -105,6 +109,64 @@ fn run_writes_metrics_events_weights_and_overlays() {
     assert!(out.join("config.toml").is_file());
     let overlays = std::fs::read_dir(out.join("overlays")).unwrap().count();
     assert_eq!(overlays, 5 * 2, "two overlays per scene");
+    // Every third train frame's supervision: image, mask and ground truth side by side.
+    let train = metrics["stream"]["train_frames"].as_u64().unwrap() as usize;
+    let annotations: Vec<_> = std::fs::read_dir(out.join("annotations")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(annotations.len(), train.div_ceil(3));
+    let (width, height) = image::image_dimensions(&annotations[0]).unwrap();
+    let any_frame = std::fs::read_dir(walk.join("images")).unwrap().next().unwrap().unwrap().path();
+    let (frame_width, frame_height) = image::image_dimensions(any_frame).unwrap();
+    assert_eq!((width, height), (3 * frame_width, frame_height));
+    let config = repo_file("configs/wvn-fifo.toml");
+    let refused = imost(&["run", config.to_str().unwrap(), "--walk", "x", "--out", "y", "--annotations-every", "0"]);
+    assert!(assert_clean_failure(&refused).contains("--annotations-every must be at least 1"));
+}
+
+/// `--look-at` (issue 18): unlabelled pictures of any size are predicted after training
+/// and drawn with both maps; a picture of the walk's own ground is familiar, a flat
+/// magenta one is not; a corrupt picture is refused, by name, before the stream starts.
+#[test]
+fn look_at_draws_unlabelled_pictures_and_refuses_a_corrupt_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let walk = tiny_walk(dir.path());
+    let frames = std::fs::read_to_string(walk.join("frames.csv")).unwrap();
+    let test_image = frames.lines().find(|l| l.contains(",test,")).unwrap().split(',').nth(4).unwrap().to_owned();
+    let familiar = dir.path().join("familiar.png");
+    let original = image::open(walk.join(&test_image)).unwrap();
+    // Twice the size: the run brings it back to the camera's.
+    original
+        .resize_exact(2 * original.width(), 2 * original.height(), image::imageops::FilterType::Nearest)
+        .save(&familiar)
+        .unwrap();
+    let magenta = dir.path().join("magenta.png");
+    image::RgbImage::from_pixel(150, 40, image::Rgb([250, 0, 250])).save(&magenta).unwrap();
+    let out = dir.path().join("out");
+    let config = repo_file("configs/imost-footprint.toml");
+    let mut args =
+        vec!["run", config.to_str().unwrap(), "--walk", walk.to_str().unwrap(), "--out", out.to_str().unwrap()];
+    args.extend(["--quiet", "--look-at", familiar.to_str().unwrap(), magenta.to_str().unwrap()]);
+    let output = imost(&args);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let (w, h) = (original.width(), original.height());
+    for name in ["familiar", "magenta"] {
+        let drawn = out.join("look-at").join(format!("{name}.png"));
+        assert_eq!(image::image_dimensions(&drawn).unwrap(), (3 * w, h), "image | prediction | confidence");
+    }
+    let metrics: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("metrics.json")).unwrap()).unwrap();
+    let looked = metrics["look_at"].as_array().unwrap();
+    assert_eq!(looked.iter().map(|l| l["image"].as_str().unwrap()).collect::<Vec<_>>(), ["familiar", "magenta"]);
+    let confidence = |i: usize| looked[i]["mean_confidence"].as_f64().unwrap();
+    assert!(confidence(0) > confidence(1) + 0.1, "familiar {} against magenta {}", confidence(0), confidence(1));
+    assert!(looked[0]["called_traversable"].as_f64().unwrap() > 0.05, "{looked:?}");
+
+    let broken = dir.path().join("broken.png");
+    std::fs::write(&broken, b"\x89PNG not really").unwrap();
+    let refused_out = dir.path().join("refused");
+    let mut args = vec!["run", config.to_str().unwrap(), "--walk", walk.to_str().unwrap()];
+    args.extend(["--out", refused_out.to_str().unwrap(), "--quiet", "--look-at", broken.to_str().unwrap()]);
+    let message = assert_clean_failure(&imost(&args));
+    assert!(message.contains("broken.png") && message.contains("--look-at"), "{message}");
+    assert!(!refused_out.join("metrics.json").exists() && !refused_out.join("events.jsonl").exists());
 }
 
 #[test]
@@ -173,6 +235,38 @@ fn corrupt_image_and_nan_pose_are_reported_with_file_and_line() {
     });
     let message = assert_clean_failure(&run_with(config, &walk, &out));
     assert!(message.contains("frames.csv line 4, column `qx`"), "{message}");
+}
+
+#[test]
+fn a_walk_with_nothing_to_learn_or_score_is_refused_and_nothing_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let walk = tiny_walk(dir.path());
+    let frames = std::fs::read_to_string(walk.join("frames.csv")).unwrap();
+    let header = frames.lines().next().unwrap().to_owned();
+    let keep = |split: &str| -> String {
+        let rows: Vec<&str> = frames.lines().skip(1).filter(|l| l.split(',').nth(2) == Some(split)).collect();
+        format!("{header}\n{}\n", rows.join("\n"))
+    };
+    let config = repo_file("configs/wvn-fifo.toml");
+    let config = config.to_str().unwrap();
+    let no_self_check =
+        write_config(dir.path(), "configs/wvn-fifo.toml", |t| format!("{t}\n[eval]\nholdout_every = 0\n"));
+    let cases = [
+        (format!("{header}\n"), config.to_owned(), "the walk has no frames"),
+        (keep("test"), config.to_owned(), "the walk has no train frames"),
+        (keep("train"), no_self_check, "the walk has no test frames"),
+    ];
+    for (k, (csv, config, expected)) in cases.iter().enumerate() {
+        std::fs::write(walk.join("frames.csv"), csv).unwrap();
+        let out = dir.path().join(format!("out{k}"));
+        let message = assert_clean_failure(&run_with(config, &walk, &out));
+        assert!(message.contains("frames.csv") && message.contains(expected), "{message}");
+        assert!(!out.exists(), "{} was written for a walk that cannot run", out.display());
+    }
+    // With the self-check on, train frames alone are a walk that runs.
+    std::fs::write(walk.join("frames.csv"), keep("train")).unwrap();
+    let output = run_with(config, &walk, &dir.path().join("self-check"));
+    assert!(output.status.success(), "{}", stderr(&output));
 }
 
 #[test]

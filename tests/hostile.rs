@@ -32,7 +32,7 @@ fn walk_error(walk: &Path) -> String {
     let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         let walk = Walk::open(walk)?;
         let out = walk.root().join("../out");
-        run(&config, &walk, &RunOptions { out, quiet: true, checkpoint_every: None, resume: false }).map(|_| ())
+        run(&config, &walk, &RunOptions::quiet(out)).map(|_| ())
     }));
     match outcome {
         Ok(Ok(())) => panic!("{} was accepted", walk.display()),
@@ -94,7 +94,11 @@ fn every_broken_walk_is_refused_with_the_place_of_the_fault() {
             |w| set_field(w, 6, 1, "0.0001"),
             &["frames.csv line 6, column `timestamp_s`", "must not go backwards"],
         ),
-        ("unknown split", |w| set_field(w, 3, 2, "validation"), &["line 3, column `split`", "`train` or `test`"]),
+        (
+            "unknown split",
+            |w| set_field(w, 3, 2, "validation"),
+            &["line 3, column `split`", "`train`, `test` or `probe`"],
+        ),
         (
             "walk.toml of another format",
             |w| {
@@ -155,14 +159,10 @@ fn every_absurd_config_is_refused_naming_its_key() {
         ("k = 0", knn.replace("kind = \"knn\"", "kind = \"knn\"\nclusters = 0"), "`annotator.clusters`"),
         (
             "negative learning rate",
-            base.replace("backend = \"native\"", "backend = \"native\"\nlearning_rate = -0.001"),
+            base.replace("learning_rate = 0.005", "learning_rate = -0.001"),
             "`learner.learning_rate`",
         ),
-        (
-            "NaN learning rate",
-            base.replace("backend = \"native\"", "backend = \"native\"\nlearning_rate = nan"),
-            "`learner.learning_rate`",
-        ),
+        ("NaN learning rate", base.replace("learning_rate = 0.005", "learning_rate = nan"), "`learner.learning_rate`"),
         ("zero steps per batch", base.replace("batch_nodes = 8", "batch_nodes = 0"), "`online.batch_nodes`"),
         ("negative d_max", base.replace("d_max_m = 3.0", "d_max_m = -3.0"), "`online.d_max_m`"),
         ("unknown key", base.replace("capacity = 20", "capacity = 20\ncapactiy = 3"), "unknown field `capactiy`"),

@@ -8,7 +8,7 @@ use imost::core::config::{Family, PipelineConfig, kinds, plugins};
 use imost::core::walk::Walk;
 use imost::pipeline::{RunOptions, run};
 
-use common::{repo_file, tiny_walk};
+use common::{repo_file, tiny_family_walk, tiny_walk};
 
 fn load(relative: &str) -> PipelineConfig {
     PipelineConfig::from_file(&repo_file(relative)).expect("shipped configs parse")
@@ -20,7 +20,7 @@ fn same_config_and_walk_give_identical_numbers() {
     let walk = Walk::open(&tiny_walk(dir.path())).unwrap();
     let config = load("configs/wvn-fifo.toml");
     let report = |name: &str| {
-        let options = RunOptions { out: dir.path().join(name), quiet: true, checkpoint_every: None, resume: false };
+        let options = RunOptions::quiet(dir.path().join(name));
         run(&config, &walk, &options).unwrap().without_timing()
     };
     let (a, b) = (report("a"), report("b"));
@@ -40,7 +40,8 @@ fn same_config_and_walk_give_identical_numbers() {
     let scenes: Vec<&str> = a.annotation_per_scene.iter().map(|c| c.scene.as_str()).collect();
     assert_eq!(scenes, walk.scenes());
     let sum = |f: fn(&imost::report::AnnotationCounts) -> u64| a.annotation_per_scene.iter().map(f).sum::<u64>();
-    let (tp, fp, fn_) = (sum(|c| c.true_positive), sum(|c| c.false_positive), sum(|c| c.false_negative));
+    let (tp, fp, fn_) =
+        (sum(|c| c.counts.true_positive), sum(|c| c.counts.false_positive), sum(|c| c.counts.false_negative));
     assert!((annotation.iou.unwrap() - tp as f64 / (tp + fp + fn_) as f64).abs() < 1e-9);
     assert!((annotation.precision.unwrap() - tp as f64 / (tp + fp) as f64).abs() < 1e-9);
     // The continual protocol: one row per scene, in stream order, the last row being the
@@ -66,7 +67,7 @@ fn a_walk_that_returns_to_its_first_scene_is_scored_at_each_visit() {
     assert_eq!(plan.scenes.last().unwrap().0.name, first);
     plan.render(&dir.path().join("walk"), None).unwrap();
     let walk = Walk::open(&dir.path().join("walk")).unwrap();
-    let options = RunOptions { out: dir.path().join("run"), quiet: true, checkpoint_every: None, resume: false };
+    let options = RunOptions::quiet(dir.path().join("run"));
     let report = run(&load("configs/wvn-fifo.toml"), &walk, &options).unwrap();
     let continual = report.continual.unwrap();
     // One stage per contiguous run of a scene: the first scene twice, first and last.
@@ -99,6 +100,7 @@ fn a_walk_without_test_masks_gets_a_self_check_on_held_out_stretches() {
                 world_from_base: frame.world_from_base,
                 image: &image,
                 mask: None,
+                novel: None,
                 jpeg_quality: None,
             })
             .unwrap();
@@ -109,7 +111,7 @@ fn a_walk_without_test_masks_gets_a_self_check_on_held_out_stretches() {
         + "\n[eval]\nholdout_every = 3\nholdout_frames = 4\n";
     let config = PipelineConfig::from_toml(&text, "self-check").unwrap();
     let run_in = |name: &str, config: &PipelineConfig| {
-        let options = RunOptions { out: dir.path().join(name), quiet: true, checkpoint_every: None, resume: false };
+        let options = RunOptions::quiet(dir.path().join(name));
         run(config, &walk, &options).unwrap()
     };
     let report = run_in("run", &config);
@@ -127,11 +129,13 @@ fn a_walk_without_test_masks_gets_a_self_check_on_held_out_stretches() {
         images += scene.image_predicted_traversable.unwrap_or_default();
     }
     assert!(footprints > images, "footprints {footprints}, images {images} over {:?}", check.per_scene);
-    // Held-out frames are not learnt from: fewer nodes than with the self-check off.
+    // Held-out frames are not learnt from: only the others were offered to the memory.
+    assert_eq!(report.stream.nodes_offered + report.stream.frames_without_supervision, train - held);
+    // With the self-check off, such a walk has nothing to score: refused, naming frames.csv.
     let off = PipelineConfig::from_toml(&text.replace("holdout_every = 3", "holdout_every = 0"), "off").unwrap();
-    let all = run_in("all", &off);
-    assert!(all.self_check.is_none());
-    assert!(report.stream.nodes_offered < all.stream.nodes_offered, "{:?}", report.stream);
+    let refused = run(&off, &walk, &RunOptions::quiet(dir.path().join("off"))).unwrap_err().to_string();
+    assert!(refused.contains("frames.csv") && refused.contains("no test frames"), "{refused}");
+    assert!(!dir.path().join("off").exists());
     assert!(report.summary().contains("self-check"), "{}", report.summary());
 }
 
@@ -141,7 +145,7 @@ fn the_refiner_changes_the_prediction_and_nothing_the_learner_sees() {
     let walk = Walk::open(&tiny_walk(dir.path())).unwrap();
     let mut config = load("configs/wvn-fifo.toml");
     let run_as = |config: &PipelineConfig, name: &str| {
-        let options = RunOptions { out: dir.path().join(name), quiet: true, checkpoint_every: None, resume: false };
+        let options = RunOptions::quiet(dir.path().join(name));
         run(config, &walk, &options).unwrap().without_timing()
     };
     config.refiner = None;
@@ -159,20 +163,202 @@ fn the_refiner_changes_the_prediction_and_nothing_the_learner_sees() {
     assert_ne!(raw.overall, refined.overall, "the refined prediction is scored");
 }
 
+/// The confidence map (issue 18): calibrated on the memory's traversable pixels, it is
+/// higher on ground than on the rest; gating lowers every score, so recall cannot rise;
+/// `confidence.gate` reports the gated map and changes nothing the learner sees.
+#[test]
+fn the_confidence_map_knows_the_ground_it_walked_on_and_can_gate_the_prediction() {
+    let dir = tempfile::tempdir().unwrap();
+    let walk = Walk::open(&tiny_walk(dir.path())).unwrap();
+    let shipped = std::fs::read_to_string(repo_file("configs/imost-footprint.toml")).unwrap();
+    let parsed = PipelineConfig::from_toml(&shipped, "imost-footprint.toml").unwrap().confidence;
+    assert!(parsed.gate && parsed.start == 4.0, "the shipped IMOST variants gate: {parsed:?}");
+    // WVN's ramp (start 0), which gates hard enough to show on a tiny walk.
+    let ramp = |gate: bool| format!("[confidence]\ngate = {gate}\nstart = 0.0\n");
+    let text = shipped.replace("[confidence]\ngate = true\nstart = 4.0\n", "");
+    let run_as = |extra: &str, name: &str| {
+        let config = PipelineConfig::from_toml(&format!("{text}\n{extra}"), name).unwrap();
+        run(&config, &walk, &RunOptions::quiet(dir.path().join(name))).unwrap().without_timing()
+    };
+    let plain = run_as(&ramp(false), "plain");
+    let confidence = plain.confidence.clone().expect("the tiny walk has test frames");
+    let calibration = confidence.calibration.expect("the memory holds traversable pixels");
+    assert!(calibration.pixels > 0 && calibration.mean > 0.0 && calibration.std > 0.0, "{calibration:?}");
+    let (on_ground, elsewhere) = (confidence.mean_on_traversable.unwrap(), confidence.mean_on_not_traversable.unwrap());
+    assert!(on_ground > elsewhere + 0.05, "confidence on ground {on_ground}, elsewhere {elsewhere}");
+    assert!(!confidence.gate);
+    assert_eq!(plain.overall, confidence.ungated, "the plain run reports the learner's traversability");
+    let gated = confidence.gated.clone().expect("a calibration gives a gated map");
+    assert_ne!(gated, confidence.ungated);
+    assert!(gated.recall.unwrap() <= confidence.ungated.recall.unwrap() + 1e-12, "{gated:?}");
+    // The overlays gain a fourth panel, the confidence.
+    let overlay = std::fs::read_dir(dir.path().join("plain/overlays")).unwrap().next().unwrap().unwrap().path();
+    let width = imost::core::image::image_dimensions(&overlay).unwrap().0;
+    assert_eq!(width, 4 * walk.meta.camera.width);
+
+    let gating = run_as(&ramp(true), "gated");
+    assert_eq!(gating.overall, gated, "the gated run reports the gated map, on the same calibration");
+    assert_eq!(gating.stream, plain.stream);
+    assert_eq!(gating.memory, plain.memory);
+    let err = PipelineConfig::from_toml(&format!("{text}\n[confidence]\nk = -1.0\n"), "bad.toml").unwrap_err();
+    assert_eq!(err.key, "confidence.k", "{err}");
+}
+
+/// The probe frames (issue 18): scored apart, they change nothing of the ordinary test
+/// metrics; the report counts never-seen, non-traversable pixels in visited scenes and in
+/// the unvisited one, and the gated map, whose scores are never higher, calls no more of
+/// them traversable than the plain one.
+#[test]
+fn probe_frames_score_what_no_train_frame_showed_and_leave_the_test_metrics_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let with = Walk::open(&tiny_family_walk(dir.path(), "with", true)).unwrap();
+    let without = Walk::open(&tiny_family_walk(dir.path(), "without", false)).unwrap();
+    assert!(with.probe_frames().count() > 0 && without.probe_frames().count() == 0);
+    let config = PipelineConfig::from_toml(
+        &std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap(),
+        "imost-embedded.toml",
+    )
+    .unwrap();
+    let probed = run(&config, &with, &RunOptions::quiet(dir.path().join("probed"))).unwrap().without_timing();
+    let plain = run(&config, &without, &RunOptions::quiet(dir.path().join("plain"))).unwrap().without_timing();
+    assert_eq!(probed.overall, plain.overall);
+    assert_eq!(probed.per_scene, plain.per_scene);
+    assert_eq!(probed.continual, plain.continual);
+    assert!(plain.unknown.is_none());
+    let unknown = probed.unknown.expect("the walk has probe frames");
+    assert_eq!(unknown.frames, with.probe_frames().count());
+    assert!(unknown.pixels_in_visited_scenes > 0 && unknown.pixels_in_unvisited_scenes > 0, "{unknown:?}");
+    let (ungated, gated) = (unknown.ungated, unknown.gated.expect("the memory calibrates"));
+    for (u, g) in [(ungated.all, gated.all), (ungated.visited_scenes, gated.visited_scenes)] {
+        let (u, g) = (u.unwrap(), g.unwrap());
+        assert!((0.0..=1.0).contains(&u) && g <= u + 1e-12, "gated {g} against plain {u}");
+    }
+    assert!(unknown.mean_confidence.is_some_and(|c| (0.0..=1.0).contains(&c)));
+    assert_eq!(unknown.reported(), &gated, "the shipped config reports the gated map");
+    let probe_overlays = std::fs::read_dir(dir.path().join("probed/overlays"))
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().starts_with("probe_loading_yard_"))
+        .count();
+    assert!(probe_overlays > 0, "the unvisited scene's probes are drawn");
+}
+
 #[test]
 fn the_accuracy_matrix_can_be_turned_off() {
     let dir = tempfile::tempdir().unwrap();
     let walk = Walk::open(&tiny_walk(dir.path())).unwrap();
     let text = std::fs::read_to_string(repo_file("configs/wvn-fifo.toml")).unwrap() + "\n[eval]\ncontinual = false\n";
     let config = PipelineConfig::from_toml(&text, "no-continual").unwrap();
-    let report = run(
-        &config,
-        &walk,
-        &RunOptions { out: dir.path().join("run"), quiet: true, checkpoint_every: None, resume: false },
-    )
-    .unwrap();
+    let report = run(&config, &walk, &RunOptions::quiet(dir.path().join("run"))).unwrap();
     assert!(report.continual.is_none());
     assert!(report.overall.iou.is_some());
+}
+
+/// Scores `config` on `walk` against the floor of calling every pixel traversable:
+/// `None` when its mIoU clears the floor by `margin` and both classes' recall is at
+/// least `min_recall`, else the line saying how it fell short.
+fn below_the_floor(
+    config: &PipelineConfig,
+    walk: &Walk,
+    out: &std::path::Path,
+    margin: f64,
+    min_recall: f64,
+) -> Option<String> {
+    use imost::core::metrics::Confusion;
+    let report = run(config, walk, &RunOptions::quiet(out.join(&config.name))).unwrap();
+    let m = &report.overall;
+    let floor = Confusion::everything_traversable(m.positives, m.negatives).miou().unwrap();
+    let (miou, recall, other) =
+        (m.miou.unwrap_or(0.0), m.recall.unwrap_or(0.0), m.recall_not_traversable.unwrap_or(0.0));
+    let line = format!(
+        "{}: mIoU {miou:.3} (floor {floor:.3} + {margin}), recall {recall:.3} on ground, {other:.3} elsewhere (≥ {min_recall})",
+        config.name
+    );
+    eprintln!("{line}");
+    (miou < floor + margin || recall < min_recall || other < min_recall).then_some(line)
+}
+
+/// The guard of issue 28: on the demo walk at the demo's size, the embedded default must
+/// see both classes, clearly above the map that calls everything traversable (whose
+/// traversable IoU alone reads 0.70 there). Run against the configs of 9222a8f
+/// (`outside = "unknown"`), it fails: mIoU at the floor, recall 0 elsewhere.
+#[test]
+fn the_embedded_default_sees_both_classes_on_the_demo_walk() {
+    let dir = tempfile::tempdir().unwrap();
+    let walk_dir = dir.path().join("walk");
+    imost::sim::builtin_walk("five-scenes").unwrap().scaled(320, 240, 0.2).render(&walk_dir, None).unwrap();
+    let walk = Walk::open(&walk_dir).unwrap();
+    let config = load("configs/imost-embedded.toml");
+    assert_eq!(config.name, "imost-embedded");
+    if let Some(failure) = below_the_floor(&config, &walk, dir.path(), 0.25, 0.5) {
+        panic!("the embedded default gave up on a class: {failure}");
+    }
+}
+
+/// The same guard for every other shipped variant, at a looser margin (0.1, no recall
+/// bound) and, to keep the suite's time, on the demo walk at half its size (160×120).
+/// `imost.toml` is left out: its FastSAM needs a user's model file, and the test fixture
+/// is an untrained network whose masks say nothing about quality.
+#[test]
+fn every_shipped_variant_clears_the_floor_on_the_demo_walk() {
+    let dir = tempfile::tempdir().unwrap();
+    let walk_dir = dir.path().join("walk");
+    imost::sim::builtin_walk("five-scenes").unwrap().scaled(160, 120, 0.2).render(&walk_dir, None).unwrap();
+    let walk = Walk::open(&walk_dir).unwrap();
+    let mut configs: Vec<std::path::PathBuf> = std::fs::read_dir(repo_file("configs"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.is_file() && !p.ends_with("imost.toml") && !p.ends_with("imost-embedded.toml"))
+        .collect();
+    configs.sort();
+    assert_eq!(configs.len(), 9, "{configs:?}");
+    let failures: Vec<String> = configs
+        .iter()
+        .filter_map(|path| below_the_floor(&PipelineConfig::from_file(path).unwrap(), &walk, dir.path(), 0.1, 0.0))
+        .collect();
+    assert!(failures.is_empty(), "variants that gave up on a class:\n{}", failures.join("\n"));
+}
+
+#[test]
+fn the_ceilings_learn_from_exact_masks_and_refuse_a_walk_without_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let walk = Walk::open(&tiny_walk(dir.path())).unwrap();
+    let labels = load("configs/ceilings/oracle-labels.toml");
+    let report = run(&labels, &walk, &RunOptions::quiet(dir.path().join("labels"))).unwrap();
+    // The annotation is the ground truth itself.
+    let annotation = report.annotation.clone().unwrap();
+    assert_eq!((annotation.iou, annotation.miou), (Some(1.0), Some(1.0)), "{annotation:?}");
+    // oracle-joint: every node kept, and its extra steps after the stream (fewer here).
+    let text = std::fs::read_to_string(repo_file("configs/ceilings/oracle-joint.toml")).unwrap();
+    assert!(text.contains("final_steps = 1000"));
+    let joint = PipelineConfig::from_toml(&text.replace("final_steps = 1000", "final_steps = 30"), "joint").unwrap();
+    let online = PipelineConfig::from_toml(&text.replace("final_steps = 1000", "final_steps = 0"), "joint").unwrap();
+    let steps = |config: &PipelineConfig, name: &str| {
+        run(config, &walk, &RunOptions::quiet(dir.path().join(name))).unwrap().stream.learner_steps
+    };
+    assert_eq!(steps(&joint, "joint"), steps(&online, "online") + 30);
+    // A walk whose train frames carry no masks (a recording) is refused.
+    use imost::core::walk::{NewFrame, WalkWriter};
+    let bare = dir.path().join("bare");
+    let mut writer = WalkWriter::create(&bare, &walk.meta).unwrap();
+    for frame in walk.frames.iter() {
+        let image = walk.load_image(frame).unwrap();
+        let mask = walk.load_mask(frame).unwrap().filter(|_| frame.split != imost::core::walk::Split::Train);
+        writer
+            .write(&NewFrame {
+                timestamp_s: frame.timestamp_s,
+                split: frame.split,
+                scene: &frame.scene,
+                world_from_base: frame.world_from_base,
+                image: &image,
+                mask: mask.as_ref(),
+                novel: None,
+                jpeg_quality: None,
+            })
+            .unwrap();
+    }
+    writer.finish().unwrap();
+    let error = run(&labels, &Walk::open(&bare).unwrap(), &RunOptions::quiet(dir.path().join("refused"))).unwrap_err();
+    assert!(error.to_string().contains("`ground_truth` annotator"), "{error}");
 }
 
 #[test]
@@ -214,6 +400,7 @@ fn registry_lists_every_plugin_and_agrees_with_typetag() {
             (Family::Annotator, "fastsam"),
             (Family::Annotator, "felzenszwalb_prompt"),
             (Family::Annotator, "footprint"),
+            (Family::Annotator, "ground_truth"),
             (Family::Annotator, "knn"),
             (Family::Annotator, "slic"),
             (Family::Memory, "fifo"),

@@ -5,7 +5,7 @@
 //! components are merged into a neighbour afterwards. The sorted edge list is shared,
 //! so several scales cost one sort.
 
-use imost_core::error::require_at_least;
+use imost_core::error::{require_at_least, require_non_negative};
 use imost_core::{ConfigError, FeatureMap, Result, RgbImage};
 use rayon::prelude::*;
 
@@ -116,16 +116,16 @@ pub fn segment(n: usize, edges: &[(f32, u32, u32)], scale: f32, min_size: usize)
     (labels, count as usize)
 }
 
-/// The sorted 8-neighbour edges of `image` over CIELAB (in units of 100, blurred by
-/// `colour_sigma` pixels when positive) and, with `feature_weight` > 0, the dense
-/// features beside it, each channel weighted by `feature_weight`/√C so the features
-/// weigh `feature_weight` in all.
-pub fn colour_feature_edges(
+/// The per-pixel values segmentation compares: CIELAB (in units of 100, blurred by
+/// `colour_sigma` pixels when positive, channel 0 the lightness) and, with
+/// `feature_weight` > 0, the dense features beside it, each channel weighted by
+/// `feature_weight`/√C so the features weigh `feature_weight` in all. Pixel-major.
+pub fn colour_feature_values(
     image: &RgbImage,
     features: &FeatureMap,
     colour_sigma: f32,
     feature_weight: f32,
-) -> Result<Vec<(f32, u32, u32)>> {
+) -> Result<OwnedPixelFeatures> {
     let (w, h) = (image.width() as usize, image.height() as usize);
     features.check_size_of(image)?;
     features.check_finite()?;
@@ -150,8 +150,26 @@ pub fn colour_feature_edges(
             row[3 + c] = features.channel(c)[pixel] * feature_scale;
         }
     }
-    Ok(sorted_edges(&PixelFeatures { width: w, height: h, channels, values: &values }))
+    Ok(OwnedPixelFeatures { width: w, height: h, channels, values })
 }
+
+/// [`PixelFeatures`] that own their values.
+#[derive(Debug, Clone)]
+pub struct OwnedPixelFeatures {
+    pub width: usize,
+    pub height: usize,
+    pub channels: usize,
+    pub values: Vec<f32>,
+}
+
+impl OwnedPixelFeatures {
+    pub fn view(&self) -> PixelFeatures<'_> {
+        PixelFeatures { width: self.width, height: self.height, channels: self.channels, values: &self.values }
+    }
+}
+
+/// One segmentation: a label per pixel and the number of labels.
+pub type Segmentation = (Vec<u32>, usize);
 
 /// The settings of a multi-scale segmentation, as the configs that run one hold them.
 #[derive(Debug, Clone, Copy)]
@@ -160,7 +178,7 @@ pub struct MultiScale<'a> {
     pub scales: &'a [f32],
     /// Segments smaller than this fraction of the image are merged into a neighbour.
     pub min_segment_fraction: f64,
-    /// Weight of the dense features beside colour (see [`colour_feature_edges`]).
+    /// Weight of the dense features beside colour (see [`colour_feature_values`]).
     pub feature_weight: f32,
     /// Gaussian blur of the colour planes, pixels.
     pub colour_sigma: f32,
@@ -179,21 +197,29 @@ impl MultiScale<'_> {
                 format!("must be in [0, 0.5], found {}", self.min_segment_fraction),
             ));
         }
-        for (key, value) in [("feature_weight", self.feature_weight), ("colour_sigma", self.colour_sigma)] {
-            if !(value.is_finite() && value >= 0.0) {
-                return Err(ConfigError::invalid(key, format!("must be zero or positive, found {value}")));
-            }
-        }
+        require_non_negative("feature_weight", f64::from(self.feature_weight))?;
+        require_non_negative("colour_sigma", f64::from(self.colour_sigma))?;
         Ok(())
     }
 
     /// One segmentation of `image` per scale, in scale order: (label per pixel, label
     /// count). The scales are independent passes over one sorted edge list, run in parallel.
-    pub fn segment(&self, image: &RgbImage, features: &FeatureMap) -> Result<Vec<(Vec<u32>, usize)>> {
+    pub fn segment(&self, image: &RgbImage, features: &FeatureMap) -> Result<Vec<Segmentation>> {
+        Ok(self.segment_with_values(image, features)?.1)
+    }
+
+    /// [`Self::segment`], with the per-pixel values it compared.
+    pub fn segment_with_values(
+        &self,
+        image: &RgbImage,
+        features: &FeatureMap,
+    ) -> Result<(OwnedPixelFeatures, Vec<Segmentation>)> {
         let pixels = image.width() as usize * image.height() as usize;
-        let edges = colour_feature_edges(image, features, self.colour_sigma, self.feature_weight)?;
+        let values = colour_feature_values(image, features, self.colour_sigma, self.feature_weight)?;
+        let edges = sorted_edges(&values.view());
         let min_size = ((pixels as f64 * self.min_segment_fraction).round() as usize).max(1);
-        Ok(self.scales.par_iter().map(|&scale| segment(pixels, &edges, scale, min_size)).collect())
+        let segmentations = self.scales.par_iter().map(|&scale| segment(pixels, &edges, scale, min_size)).collect();
+        Ok((values, segmentations))
     }
 }
 

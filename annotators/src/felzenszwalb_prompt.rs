@@ -6,9 +6,11 @@
 //! footprints into the mask. No model file is involved.
 
 use imost_core::config::{AnnotatorConfig, BuildContext};
+use imost_core::error::require_non_negative;
 use imost_core::{Annotator, ConfigError, FeatureMap, FootprintPrompts, Label, Mask, Result, RgbImage};
 
-use crate::felzenszwalb::MultiScale;
+use crate::felzenszwalb::{MultiScale, Segmentation};
+use crate::growth::{Growth, grow};
 use crate::prompt::{Candidates, Outside, has_positive, prompt_points, select};
 
 /// `kind = "felzenszwalb_prompt"`.
@@ -37,6 +39,16 @@ pub struct FelzenszwalbPromptConfig {
     /// Pixels outside the prompted union: `not_traversable` (default; FastSAM's masks
     /// label every pixel, as in the paper) or `unknown`.
     pub outside: Outside,
+    /// Growth across segment borders ([`crate::growth`]): a segment of the finest scale
+    /// that borders the prompted mask and whose mean colour and features lie within this
+    /// distance (units of 100 Lab, features weighted as in segmentation) of a prompted
+    /// segment's is added. 0 turns it off (the paper's selection). Default 0.1, chosen on
+    /// the validation family: annotation IoU +0.035 (real), final IoU unchanged; 0.2
+    /// starts to take in lookalike ground (IoU −0.040).
+    pub grow_distance: f32,
+    /// Weight of lightness in that distance, so a shadow on the prompted material can
+    /// join it. Default 0.5.
+    pub grow_lightness_weight: f32,
 }
 
 impl Default for FelzenszwalbPromptConfig {
@@ -49,6 +61,8 @@ impl Default for FelzenszwalbPromptConfig {
             negative_top_fraction: 0.0,
             swath_prompts: 32,
             outside: Outside::NotTraversable,
+            grow_distance: 0.1,
+            grow_lightness_weight: 0.5,
         }
     }
 }
@@ -74,6 +88,8 @@ impl AnnotatorConfig for FelzenszwalbPromptConfig {
                 format!("must be in [0, 1], found {}", self.negative_top_fraction),
             ));
         }
+        require_non_negative("grow_distance", f64::from(self.grow_distance))?;
+        require_non_negative("grow_lightness_weight", f64::from(self.grow_lightness_weight))?;
         Ok(Box::new(FelzenszwalbPrompt { config: self.clone() }))
     }
 }
@@ -93,14 +109,17 @@ pub struct FelzenszwalbPrompt {
 impl FelzenszwalbPrompt {
     /// Candidate masks of one image: every segment of every scale.
     pub fn candidates(&self, image: &RgbImage, features: &FeatureMap) -> Result<Candidates> {
-        let (w, h) = (image.width() as usize, image.height() as usize);
         let segmentations = self.config.segmentation().segment(image, features)?;
-        let mut candidates = Candidates::new(w, h);
-        for (labels, count) in &segmentations {
-            candidates.push_segmentation(labels, *count);
-        }
-        Ok(candidates)
+        Ok(candidates_of(image, &segmentations))
     }
+}
+
+fn candidates_of(image: &RgbImage, segmentations: &[Segmentation]) -> Candidates {
+    let mut candidates = Candidates::new(image.width() as usize, image.height() as usize);
+    for (labels, count) in segmentations {
+        candidates.push_segmentation(labels, *count);
+    }
+    candidates
 }
 
 impl Annotator for FelzenszwalbPrompt {
@@ -109,9 +128,24 @@ impl Annotator for FelzenszwalbPrompt {
         if !has_positive(prompts) {
             return Ok(Mask::filled(w, h, Label::Unknown));
         }
-        let candidates = self.candidates(image, features)?;
+        let (values, segmentations) = self.config.segmentation().segment_with_values(image, features)?;
+        let candidates = candidates_of(image, &segmentations);
         let points = prompt_points(prompts, w, h, self.config.negative_top_fraction, self.config.swath_prompts);
-        self.config.outside.mask(w, h, &select(&candidates, &points))
+        let mut selected = select(&candidates, &points);
+        let growth =
+            Growth { distance: self.config.grow_distance, lightness_weight: self.config.grow_lightness_weight };
+        // The finest scale: its segments follow the materials' borders most closely.
+        if let Some((labels, count)) = self
+            .config
+            .scales
+            .iter()
+            .zip(&segmentations)
+            .min_by(|a, b| a.0.total_cmp(b.0))
+            .map(|(_, segmentation)| segmentation)
+        {
+            grow(&mut selected, labels, *count, &values.view(), growth);
+        }
+        self.config.outside.mask(w, h, &selected)
     }
 }
 
@@ -159,7 +193,10 @@ mod tests {
         let mut prompts = FootprintPrompts::empty(32, 24);
         prompts.points.push(PromptPoint { x: 16.0, y: 20.0, positive: true });
         // The second scale merges everything into one segment holding the footprint.
-        let coarse = FelzenszwalbPromptConfig { scales: vec![0.5, 1000.0], ..Default::default() };
+        // Growth is off: the blurred boundary slivers that segment leaves selected would
+        // count as selected segments and grow the sky back (growth.rs's sources are the
+        // selection's segments, not only those holding a prompt).
+        let coarse = FelzenszwalbPromptConfig { scales: vec![0.5, 1000.0], grow_distance: 0.0, ..Default::default() };
         let plain = annotator(coarse.clone()).annotate(&image, &features, &prompts).unwrap();
         assert_eq!(plain.count(Label::Traversable), 32 * 24);
         // With negatives in the top rows, the fine top segment holds only negatives and,
@@ -175,6 +212,63 @@ mod tests {
         assert!((0..10).all(|y| mask.get(16, y) == Label::NotTraversable));
     }
 
+    /// A 64×48 plaza: sky above row 12, below it a checkerboard of 8×8 light and dark
+    /// tiles; the robot's swath is a strip four pixels wide up the middle column of tiles.
+    fn plaza() -> (RgbImage, FootprintPrompts) {
+        let image = RgbImage::from_fn(64, 48, |x, y| {
+            let jitter = ((x * 7 + y * 13) % 5) as u8;
+            if y < 12 {
+                Rgb([110 + jitter, 150, 225])
+            } else if ((x / 8) + (y / 8)) % 2 == 0 {
+                Rgb([200 + jitter, 200, 195])
+            } else {
+                Rgb([70 + jitter, 70, 75])
+            }
+        });
+        let mut prompts = FootprintPrompts::empty(64, 48);
+        for y in 16..48 {
+            for x in 34..38 {
+                prompts.swath.set(x, y, Label::Traversable);
+            }
+        }
+        prompts.points.push(PromptPoint { x: 36.0, y: 44.0, positive: true });
+        (image, prompts)
+    }
+
+    #[test]
+    fn growth_spreads_a_walked_strip_over_the_whole_checkerboard_and_not_into_the_sky() {
+        let (image, prompts) = plaza();
+        let features = FeatureMap::zeros(1, 48, 64);
+        let ground = 64 * 36;
+        let paper = FelzenszwalbPromptConfig { grow_distance: 0.0, ..Default::default() };
+        let plain = annotator(paper).annotate(&image, &features, &prompts).unwrap();
+        // Without growth only the tiles the strip touches are selected.
+        let selected = plain.count(Label::Traversable);
+        assert!(selected < ground / 2, "the paper's selection keeps the walked tiles only: {selected}");
+        assert_eq!(plain.get(4, 44), Label::NotTraversable, "a tile far from the strip");
+        let grown = FelzenszwalbPromptConfig { grow_distance: 0.1, ..Default::default() };
+        let mask = annotator(grown).annotate(&image, &features, &prompts).unwrap();
+        let traversable = mask.count(Label::Traversable);
+        assert!(traversable >= ground - 64 * 2, "the whole plaza, less the blurred horizon: {traversable}");
+        assert!((0..10).all(|y| (0..64).all(|x| mask.get(x, y) == Label::NotTraversable)), "the sky stays out");
+        // Walked on one dark tile only, no other tile joins: its neighbours are all light,
+        // and the dark tiles meet only at corners.
+        let mut one_tile = FootprintPrompts::empty(64, 48);
+        one_tile.points.push(PromptPoint { x: 36.0, y: 44.0, positive: true });
+        let annotate = |config: FelzenszwalbPromptConfig| {
+            annotator(config).annotate(&image, &features, &one_tile).unwrap().count(Label::Traversable)
+        };
+        let plain = annotate(FelzenszwalbPromptConfig { swath_prompts: 0, grow_distance: 0.0, ..Default::default() });
+        assert!((32..=80).contains(&plain), "the walked tile, less its blurred borders: {plain}");
+        let grown = FelzenszwalbPromptConfig { swath_prompts: 0, grow_distance: 0.1, ..Default::default() };
+        let mask = annotator(grown).annotate(&image, &features, &one_tile).unwrap();
+        // The blurred border slivers of the tile may join it; no light tile does.
+        assert!(mask.count(Label::Traversable) < 64 * 3, "{}", mask.count(Label::Traversable));
+        for (x, y) in [(28, 44), (44, 44), (36, 36)] {
+            assert_eq!(mask.get(x, y), Label::NotTraversable, "light tile at ({x}, {y})");
+        }
+    }
+
     #[test]
     fn bad_config_and_input_are_errors() {
         let ctx = BuildContext { seed: 0, feature_channels: 1 };
@@ -187,6 +281,14 @@ mod tests {
         assert_eq!(
             key(FelzenszwalbPromptConfig { min_segment_fraction: 0.9, ..Default::default() }),
             Some("min_segment_fraction".into())
+        );
+        assert_eq!(
+            key(FelzenszwalbPromptConfig { grow_distance: f32::NAN, ..Default::default() }),
+            Some("grow_distance".into())
+        );
+        assert_eq!(
+            key(FelzenszwalbPromptConfig { grow_lightness_weight: -1.0, ..Default::default() }),
+            Some("grow_lightness_weight".into())
         );
         let mut prompts = FootprintPrompts::empty(32, 24);
         prompts.points.push(PromptPoint { x: 1.0, y: 1.0, positive: true });

@@ -7,6 +7,8 @@ pub mod fastsam;
 pub mod felzenszwalb;
 pub mod felzenszwalb_prompt;
 pub mod footprint;
+pub mod ground_truth;
+pub mod growth;
 pub mod knn;
 pub mod prompt;
 pub mod segment_mean;

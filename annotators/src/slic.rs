@@ -71,9 +71,7 @@ impl AnnotatorConfig for SlicConfig {
         for (key, value) in [("compactness", self.compactness), ("search_radius", self.search_radius)] {
             imost_core::error::require_positive(key, f64::from(value))?;
         }
-        if !(self.sigma.is_finite() && self.sigma >= 0.0) {
-            return Err(ConfigError::invalid("sigma", format!("must be zero or positive, found {}", self.sigma)));
-        }
+        imost_core::error::require_non_negative("sigma", f64::from(self.sigma))?;
         for (key, value, max) in
             [("min_size_factor", self.min_size_factor, 1.0), ("min_coverage", self.min_coverage, 1.0)]
         {

@@ -45,4 +45,17 @@ use image::RgbImage;
 pub trait Annotator: Send + Sync {
     /// The traversability mask of one train image.
     fn annotate(&self, image: &RgbImage, features: &FeatureMap, prompts: &FootprintPrompts) -> Result<Mask>;
+
+    /// The same, with the frame's ground-truth mask at hand where the walk has one. The
+    /// pipeline calls this; every method ignores `truth` (the default), and only a
+    /// ceiling that measures what perfect labels give (`ground_truth`) reads it.
+    fn annotate_with_truth(
+        &self,
+        image: &RgbImage,
+        features: &FeatureMap,
+        prompts: &FootprintPrompts,
+        _truth: Option<&Mask>,
+    ) -> Result<Mask> {
+        self.annotate(image, features, prompts)
+    }
 }

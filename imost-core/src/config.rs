@@ -157,11 +157,22 @@ pub struct OnlineConfig {
     pub pixels_per_node: usize,
     /// Footprint-covered pixels a frame needs to become a node. Default 1.
     pub min_traversable_pixels: usize,
+    /// Learner steps after the last train frame, on batches from the memory, before the
+    /// final evaluation. Default 0: an online method has no such pass; a ceiling
+    /// (`configs/ceilings/oracle-joint.toml`) trains on everything it kept this way.
+    pub final_steps: usize,
 }
 
 impl Default for OnlineConfig {
     fn default() -> Self {
-        Self { d_max_m: 3.0, steps_per_frame: 1, batch_nodes: 8, pixels_per_node: 1024, min_traversable_pixels: 1 }
+        Self {
+            d_max_m: 3.0,
+            steps_per_frame: 1,
+            batch_nodes: 8,
+            pixels_per_node: 1024,
+            min_traversable_pixels: 1,
+            final_steps: 0,
+        }
     }
 }
 
@@ -201,11 +212,14 @@ impl Default for EvalConfig {
 }
 
 impl EvalConfig {
+    /// Whether a walk without labelled test frames gets the self-check.
+    pub fn self_check_on(&self) -> bool {
+        self.holdout_every > 0 && self.holdout_frames > 0
+    }
+
     /// Whether train frame `i` is held out for the self-check.
     pub fn is_held_out(&self, i: usize) -> bool {
-        self.holdout_every > 0
-            && self.holdout_frames > 0
-            && (i / self.holdout_frames) % self.holdout_every == self.holdout_every - 1
+        self.self_check_on() && (i / self.holdout_frames) % self.holdout_every == self.holdout_every - 1
     }
 }
 
@@ -230,6 +244,9 @@ pub struct PipelineConfig {
     pub online: OnlineConfig,
     #[serde(default)]
     pub eval: EvalConfig,
+    /// The confidence map from the reconstruction error, and whether it gates the prediction.
+    #[serde(default)]
+    pub confidence: crate::confidence::ConfidenceConfig,
     /// Where it was read from, for errors found when building (not a key).
     #[serde(skip)]
     pub origin: Option<String>,
@@ -264,6 +281,7 @@ impl PipelineConfig {
             ConfigError::invalid(key, message).from_origin(origin)
         })?;
         config.online.validate().map_err(|e| e.in_table("online").from_origin(origin))?;
+        config.confidence.validate().map_err(|e| e.in_table("confidence").from_origin(origin))?;
         config.origin = Some(origin.to_owned());
         Ok(config)
     }

@@ -122,6 +122,15 @@ pub fn require_positive(key: &str, value: f64) -> Result<(), ConfigError> {
     }
 }
 
+/// Checks that `value` is finite and zero or positive, as a config check.
+pub fn require_non_negative(key: &str, value: f64) -> Result<(), ConfigError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        Err(ConfigError::invalid(key, format!("must be zero or positive, found {value}")))
+    }
+}
+
 /// Checks that `value` is at least `min`, as a config check.
 pub fn require_at_least(key: &str, value: usize, min: usize) -> Result<(), ConfigError> {
     if value >= min { Ok(()) } else { Err(ConfigError::invalid(key, format!("must be at least {min}, found {value}"))) }

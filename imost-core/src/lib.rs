@@ -6,6 +6,7 @@
 
 pub mod annotator;
 pub mod cache;
+pub mod confidence;
 pub mod config;
 pub mod error;
 pub mod extractor;

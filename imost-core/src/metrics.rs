@@ -1,6 +1,12 @@
 //! Binary traversability metrics (paper Sec. IV-C): AUROC, the optimal threshold α and
-//! its bias β = |0.5 − α|, and precision, recall, F1 and IoU at the 0.5 decision threshold.
-//! Pixels labelled [`Label::Unknown`] are ignored. [`ContinualMetrics`] holds the
+//! its bias β = |0.5 − α|, and precision, recall, F1 and IoU at the 0.5 decision threshold;
+//! beside the paper's traversable-class figures, the non-traversable class's IoU and
+//! recall and the mean IoU of both classes (`miou`, issue 28), and the two constant
+//! maps every figure must beat ([`Confusion::everything_traversable`],
+//! [`Confusion::nothing_traversable`]).
+//! Calibration: the expected calibration error over [`RELIABILITY_BINS`] equal-width
+//! bins of the score and the reliability diagram's bins (issue 18). Pixels labelled
+//! [`Label::Unknown`] are ignored. [`ContinualMetrics`] holds the
 //! continual protocol's accuracy matrix, forgetting and backward transfer.
 
 use crate::error::{Error, Result};
@@ -8,6 +14,22 @@ use crate::mask::Label;
 
 /// Scores at or above this are predicted traversable.
 pub const DECISION_THRESHOLD: f32 = 0.5;
+
+/// Equal-width score bins of the calibration error and the reliability diagram.
+pub const RELIABILITY_BINS: usize = 10;
+
+/// One bin of the reliability diagram: the labelled pixels whose score fell in
+/// `[lower, upper)` (the last bin includes 1).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ReliabilityBin {
+    pub lower: f64,
+    pub upper: f64,
+    pub pixels: u64,
+    /// Mean score of the bin's pixels; `None` when empty.
+    pub mean_score: Option<f64>,
+    /// Share of the bin's pixels that are traversable; `None` when empty.
+    pub traversable_share: Option<f64>,
+}
 
 /// The metrics of one evaluation. A value is `None` where it is undefined (AUROC with
 /// one class only, precision with no positive prediction, ...).
@@ -21,11 +43,111 @@ pub struct BinaryMetrics {
     pub precision: Option<f64>,
     pub recall: Option<f64>,
     pub f1: Option<f64>,
+    /// IoU of the traversable class (the paper's IoU).
     pub iou: Option<f64>,
+    /// IoU of the non-traversable class: TN / (TN + FP + FN). `None` in reports written
+    /// before it existed.
+    #[serde(default)]
+    pub iou_not_traversable: Option<f64>,
+    /// Mean IoU of both classes (over the classes whose IoU is defined), so that calling
+    /// every pixel traversable scores at most one half.
+    #[serde(default)]
+    pub miou: Option<f64>,
+    /// Recall of the non-traversable class (specificity): TN / (TN + FP).
+    #[serde(default)]
+    pub recall_not_traversable: Option<f64>,
     /// Labelled traversable pixels.
     pub positives: u64,
     /// Labelled non-traversable pixels.
     pub negatives: u64,
+    /// Expected calibration error: Σ over bins of (pixels in bin / all) · |mean score −
+    /// traversable share|. `None` with no labelled pixel (and in reports written before
+    /// it existed).
+    #[serde(default)]
+    pub ece: Option<f64>,
+    /// The reliability diagram, [`RELIABILITY_BINS`] bins.
+    #[serde(default)]
+    pub reliability: Vec<ReliabilityBin>,
+}
+
+/// Pixel counts of a prediction at the decision threshold against the truth.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Confusion {
+    pub true_positive: u64,
+    pub false_positive: u64,
+    pub false_negative: u64,
+    pub true_negative: u64,
+}
+
+impl Confusion {
+    /// The map that calls every labelled pixel traversable, on `positives` traversable
+    /// and `negatives` non-traversable pixels: the floor a model that gave up on the
+    /// other class reaches.
+    pub fn everything_traversable(positives: u64, negatives: u64) -> Self {
+        Self { true_positive: positives, false_positive: negatives, ..Self::default() }
+    }
+
+    /// The map that calls nothing traversable.
+    pub fn nothing_traversable(positives: u64, negatives: u64) -> Self {
+        Self { false_negative: positives, true_negative: negatives, ..Self::default() }
+    }
+
+    /// Adds another set of counts (pixels of other frames) to these.
+    pub fn merge(&mut self, other: &Confusion) {
+        self.true_positive += other.true_positive;
+        self.false_positive += other.false_positive;
+        self.false_negative += other.false_negative;
+        self.true_negative += other.true_negative;
+    }
+
+    /// Counts one pixel: predicted traversable or not, truly traversable or not.
+    pub fn add(&mut self, predicted: bool, truth: bool) {
+        match (predicted, truth) {
+            (true, true) => self.true_positive += 1,
+            (true, false) => self.false_positive += 1,
+            (false, true) => self.false_negative += 1,
+            (false, false) => self.true_negative += 1,
+        }
+    }
+
+    fn ratio(numerator: u64, denominator: u64) -> Option<f64> {
+        (denominator > 0).then(|| numerator as f64 / denominator as f64)
+    }
+
+    pub fn precision(&self) -> Option<f64> {
+        Self::ratio(self.true_positive, self.true_positive + self.false_positive)
+    }
+
+    /// Recall of the traversable class.
+    pub fn recall(&self) -> Option<f64> {
+        Self::ratio(self.true_positive, self.true_positive + self.false_negative)
+    }
+
+    /// Recall of the non-traversable class.
+    pub fn recall_not_traversable(&self) -> Option<f64> {
+        Self::ratio(self.true_negative, self.true_negative + self.false_positive)
+    }
+
+    pub fn f1(&self) -> Option<f64> {
+        Self::ratio(2 * self.true_positive, 2 * self.true_positive + self.false_positive + self.false_negative)
+    }
+
+    /// IoU of the traversable class.
+    pub fn iou(&self) -> Option<f64> {
+        Self::ratio(self.true_positive, self.true_positive + self.false_positive + self.false_negative)
+    }
+
+    /// IoU of the non-traversable class.
+    pub fn iou_not_traversable(&self) -> Option<f64> {
+        Self::ratio(self.true_negative, self.true_negative + self.false_positive + self.false_negative)
+    }
+
+    /// Mean of both classes' IoU, over those defined (a class with no labelled pixel and
+    /// none predicted has none).
+    pub fn miou(&self) -> Option<f64> {
+        let defined: Vec<f64> = [self.iou(), self.iou_not_traversable()].into_iter().flatten().collect();
+        (!defined.is_empty()).then(|| defined.iter().sum::<f64>() / defined.len() as f64)
+    }
 }
 
 /// Collects scored pixels over many frames, then computes [`BinaryMetrics`] exactly.
@@ -103,28 +225,60 @@ impl MetricsAccumulator {
     pub fn finish(&self) -> BinaryMetrics {
         let positives = self.pixels.iter().filter(|p| p.1).count() as u64;
         let negatives = self.pixels.len() as u64 - positives;
-        let (mut tp, mut fp, mut fn_) = (0u64, 0u64, 0u64);
+        let mut confusion = Confusion::default();
         for &(score, positive) in &self.pixels {
-            match (score >= DECISION_THRESHOLD, positive) {
-                (true, true) => tp += 1,
-                (true, false) => fp += 1,
-                (false, true) => fn_ += 1,
-                (false, false) => {}
-            }
+            confusion.add(score >= DECISION_THRESHOLD, positive);
         }
-        let ratio = |num: u64, den: u64| (den > 0).then(|| num as f64 / den as f64);
         let (auroc, alpha) = self.roc(positives, negatives);
+        let reliability = self.reliability();
+        let total = self.pixels.len() as f64;
+        let ece = (!self.pixels.is_empty()).then(|| {
+            reliability
+                .iter()
+                .filter_map(|b| Some(b.pixels as f64 / total * (b.mean_score? - b.traversable_share?).abs()))
+                .sum()
+        });
         BinaryMetrics {
             auroc,
             alpha,
             beta: alpha.map(|a| (0.5 - a).abs()),
-            precision: ratio(tp, tp + fp),
-            recall: ratio(tp, tp + fn_),
-            f1: ratio(2 * tp, 2 * tp + fp + fn_),
-            iou: ratio(tp, tp + fp + fn_),
+            precision: confusion.precision(),
+            recall: confusion.recall(),
+            f1: confusion.f1(),
+            iou: confusion.iou(),
+            iou_not_traversable: confusion.iou_not_traversable(),
+            miou: confusion.miou(),
+            recall_not_traversable: confusion.recall_not_traversable(),
             positives,
             negatives,
+            ece,
+            reliability,
         }
+    }
+
+    /// The pixels binned by score, scores clamped into [0, 1].
+    fn reliability(&self) -> Vec<ReliabilityBin> {
+        let mut sums = [(0u64, 0.0f64, 0u64); RELIABILITY_BINS]; // (pixels, Σ score, traversable)
+        for &(score, positive) in &self.pixels {
+            let score = f64::from(score).clamp(0.0, 1.0);
+            let bin = ((score * RELIABILITY_BINS as f64) as usize).min(RELIABILITY_BINS - 1);
+            sums[bin].0 += 1;
+            sums[bin].1 += score;
+            sums[bin].2 += u64::from(positive);
+        }
+        sums.iter()
+            .enumerate()
+            .map(|(i, &(pixels, score, traversable))| {
+                let share = |x: f64| (pixels > 0).then(|| x / pixels as f64);
+                ReliabilityBin {
+                    lower: i as f64 / RELIABILITY_BINS as f64,
+                    upper: (i + 1) as f64 / RELIABILITY_BINS as f64,
+                    pixels,
+                    mean_score: share(score),
+                    traversable_share: share(traversable as f64),
+                }
+            })
+            .collect()
     }
 
     /// Exact AUROC (ties count one half, the trapezoid rule over tied groups) and α.
@@ -287,9 +441,39 @@ mod tests {
             recall: None,
             f1: None,
             iou: Some(iou),
+            iou_not_traversable: None,
+            miou: None,
+            recall_not_traversable: None,
             positives: 1,
             negatives: 1,
+            ece: None,
+            reliability: Vec::new(),
         }
+    }
+
+    #[test]
+    fn calibration_error_is_the_pixel_weighted_gap_of_each_bin() {
+        use Label::{NotTraversable as N, Traversable as T};
+        // Bin [0.9, 1]: four pixels at 0.95, three traversable (share 0.75, gap 0.2).
+        // Bin [0.1, 0.2): four pixels at 0.15, none traversable (gap 0.15).
+        let scores = [0.95, 0.95, 0.95, 0.95, 0.15, 0.15, 0.15, 0.15];
+        let labels = [T, T, T, N, N, N, N, N];
+        let m = binary_metrics(&scores, &labels).unwrap();
+        let ece = m.ece.unwrap();
+        assert!((ece - (0.5 * 0.2 + 0.5 * 0.15)).abs() < 1e-6, "{ece}");
+        assert_eq!(m.reliability.len(), RELIABILITY_BINS);
+        assert_eq!(m.reliability.iter().map(|b| b.pixels).sum::<u64>(), 8);
+        let top = &m.reliability[9];
+        assert_eq!((top.pixels, top.traversable_share), (4, Some(0.75)));
+        assert!(m.reliability[5].mean_score.is_none(), "an empty bin has no mean");
+        // Perfectly calibrated: scores 0 and 1 that are always right.
+        let m = binary_metrics(&[1.0, 1.0, 0.0], &[T, T, N]).unwrap();
+        assert_eq!(m.ece, Some(0.0));
+        // A metrics.json written before calibration existed still reads.
+        let mut old = serde_json::to_value(with_iou(0.5)).unwrap();
+        old.as_object_mut().unwrap().retain(|k, _| k != "ece" && k != "reliability");
+        let read: BinaryMetrics = serde_json::from_value(old).unwrap();
+        assert_eq!(read.ece, None);
     }
 
     #[test]
@@ -363,7 +547,42 @@ mod tests {
         assert!(close(m.recall, 1.0));
         assert!(close(m.f1, 2.0 / 3.0));
         assert!(close(m.iou, 0.5));
+        // ... so the other class is lost: TN 0, its IoU and recall 0, the mean ¼.
+        assert!(close(m.iou_not_traversable, 0.0));
+        assert!(close(m.recall_not_traversable, 0.0));
+        assert!(close(m.miou, 0.25));
         assert_eq!((m.positives, m.negatives), (2, 2));
+    }
+
+    #[test]
+    fn both_classes_count_in_the_mean_iou() {
+        // TP 2 (0.9, 0.7), FN 1 (0.3), TN 2 (0.2, 0.1), FP 1 (0.6).
+        let m = binary_metrics(&[0.9, 0.7, 0.3, 0.2, 0.1, 0.6], &[T, T, T, N, N, N]).unwrap();
+        assert!(close(m.iou, 2.0 / 4.0));
+        assert!(close(m.iou_not_traversable, 2.0 / 4.0));
+        assert!(close(m.miou, 0.5));
+        assert!(close(m.recall, 2.0 / 3.0));
+        assert!(close(m.recall_not_traversable, 2.0 / 3.0));
+        // A frame with no non-traversable pixel and none predicted: the mean is the
+        // traversable class's alone.
+        let m = binary_metrics(&[0.9, 0.8], &[T, T]).unwrap();
+        assert_eq!((m.iou_not_traversable, m.miou), (None, Some(1.0)));
+    }
+
+    #[test]
+    fn the_constant_maps_are_the_floors() {
+        // 3 traversable, 1 not: everything traversable scores IoU ¾ but mIoU ⅜.
+        let all = Confusion::everything_traversable(3, 1);
+        assert!(close(all.iou(), 0.75) && close(all.iou_not_traversable(), 0.0) && close(all.miou(), 0.375));
+        assert!(close(all.recall(), 1.0) && close(all.recall_not_traversable(), 0.0));
+        let none = Confusion::nothing_traversable(3, 1);
+        assert!(close(none.iou(), 0.0) && close(none.iou_not_traversable(), 0.25) && close(none.miou(), 0.125));
+        // The same as scoring the pixels with constant maps.
+        let labels = [T, T, T, N];
+        let scored = binary_metrics(&[1.0; 4], &labels).unwrap();
+        assert_eq!((scored.iou, scored.miou), (all.iou(), all.miou()));
+        let scored = binary_metrics(&[0.0; 4], &labels).unwrap();
+        assert_eq!((scored.iou, scored.miou), (none.iou(), none.miou()));
     }
 
     #[test]

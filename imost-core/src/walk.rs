@@ -1,6 +1,7 @@
 //! The walk format, version 1 (`imost-walk/1`): a folder with `walk.toml`, `frames.csv`,
-//! images and optional ground-truth masks. Readers here refuse malformed input with the
-//! file, line and column; the writer is what the simulator and importers use.
+//! images, optional ground-truth masks and, for probe frames, optional masks of what no
+//! train frame shows. Readers here refuse malformed input with the file, line and column;
+//! the writer is what the simulator and importers use.
 
 use std::fs;
 use std::io::Write;
@@ -14,9 +15,9 @@ use crate::mask::Mask;
 
 /// The `format` value of version 1.
 pub const WALK_FORMAT: &str = "imost-walk/1";
-/// The exact header of `frames.csv`.
-pub const FRAMES_HEADER: [&str; 13] =
-    ["index", "timestamp_s", "split", "scene", "image", "mask", "tx", "ty", "tz", "qx", "qy", "qz", "qw"];
+/// The header of `frames.csv`; the last column, `novel`, may be left out.
+pub const FRAMES_HEADER: [&str; 14] =
+    ["index", "timestamp_s", "split", "scene", "image", "mask", "tx", "ty", "tz", "qx", "qy", "qz", "qw", "novel"];
 
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -64,6 +65,19 @@ pub enum Split {
     Train,
     /// Held out: evaluated, never trained on, not part of the trajectory.
     Test,
+    /// Held out like `test`, and showing what no train frame shows (objects, materials, a
+    /// scene never walked): scored apart from the test frames, on its `novel` pixels.
+    Probe,
+}
+
+impl Split {
+    fn as_str(self) -> &'static str {
+        match self {
+            Self::Train => "train",
+            Self::Test => "test",
+            Self::Probe => "probe",
+        }
+    }
 }
 
 /// One row of `frames.csv`.
@@ -78,6 +92,8 @@ pub struct Frame {
     /// Ground-truth mask path relative to the walk folder, if any.
     pub mask: Option<PathBuf>,
     pub world_from_base: Pose,
+    /// Mask of the pixels that no train frame shows (255) relative to the walk folder, if any.
+    pub novel: Option<PathBuf>,
     /// Line of `frames.csv` this frame came from (1 is the header).
     pub line: u64,
 }
@@ -110,6 +126,11 @@ impl Walk {
     /// The held-out test frames.
     pub fn test_frames(&self) -> impl Iterator<Item = &Frame> {
         self.frames.iter().filter(|f| f.split == Split::Test)
+    }
+
+    /// The held-out probe frames: what no train frame shows.
+    pub fn probe_frames(&self) -> impl Iterator<Item = &Frame> {
+        self.frames.iter().filter(|f| f.split == Split::Probe)
     }
 
     /// Scene labels in order of first appearance.
@@ -160,6 +181,31 @@ impl Walk {
         })?;
         self.check_size(&path, frame, "mask", mask.width() as u32, mask.height() as u32)?;
         Ok(Some(mask))
+    }
+
+    /// Reads a frame's mask of never-seen pixels (true where no train frame shows the
+    /// surface), if it has one: an 8-bit PNG of 255 and 0.
+    pub fn load_novel(&self, frame: &Frame) -> Result<Option<Vec<bool>>> {
+        let Some(relative) = &frame.novel else {
+            return Ok(None);
+        };
+        let path = self.root.join(relative);
+        let fail = |message: String| Error::parse(&path, None, None, message);
+        let bytes = fs::read(&path)
+            .map_err(|e| fail(format!("cannot read novel mask listed on frames.csv line {}: {e}", frame.line)))?;
+        let gray = image::load_from_memory(&bytes)
+            .map_err(|e| fail(format!("cannot decode novel mask listed on frames.csv line {}: {e}", frame.line)))?
+            .to_luma8();
+        self.check_size(&path, frame, "novel mask", gray.width(), gray.height())?;
+        gray.as_raw()
+            .iter()
+            .map(|&v| match v {
+                255 => Ok(true),
+                0 => Ok(false),
+                other => Err(fail(format!("a novel mask holds 0 and 255 only, found {other}"))),
+            })
+            .collect::<Result<Vec<bool>>>()
+            .map(Some)
     }
 
     fn check_size(&self, path: &Path, frame: &Frame, what: &str, width: u32, height: u32) -> Result<()> {
@@ -230,12 +276,16 @@ fn read_frames(path: &Path) -> Result<Vec<Frame>> {
     };
     let header = reader.headers().map_err(csv_error)?.clone();
     let found: Vec<&str> = header.iter().collect();
-    if found != FRAMES_HEADER {
+    if found != FRAMES_HEADER && found != FRAMES_HEADER[..13] {
         return Err(Error::parse(
             path,
             Some(1),
             None,
-            format!("expected the header `{}`, found `{}`", FRAMES_HEADER.join(","), found.join(",")),
+            format!(
+                "expected the header `{}` (the last column may be left out), found `{}`",
+                FRAMES_HEADER.join(","),
+                found.join(",")
+            ),
         ));
     }
     let mut frames: Vec<Frame> = Vec::new();
@@ -288,7 +338,8 @@ fn parse_frame(path: &Path, line: u64, record: &csv::StringRecord) -> Result<Fra
     let split = match field(2) {
         "train" => Split::Train,
         "test" => Split::Test,
-        other => return Err(fail(2, format!("expected `train` or `test`, found `{other}`"))),
+        "probe" => Split::Probe,
+        other => return Err(fail(2, format!("expected `train`, `test` or `probe`, found `{other}`"))),
     };
     let scene = field(3).to_owned();
     let image = field(4);
@@ -299,7 +350,8 @@ fn parse_frame(path: &Path, line: u64, record: &csv::StringRecord) -> Result<Fra
     let translation = [number(6)?, number(7)?, number(8)?];
     let rotation = [number(9)?, number(10)?, number(11)?, number(12)?];
     let world_from_base = pose_from_parts(translation, rotation).map_err(|m| fail(12, m))?;
-    Ok(Frame { index, timestamp_s, split, scene, image: PathBuf::from(image), mask, world_from_base, line })
+    let novel = Some(field(13)).filter(|m| !m.is_empty()).map(PathBuf::from);
+    Ok(Frame { index, timestamp_s, split, scene, image: PathBuf::from(image), mask, world_from_base, novel, line })
 }
 
 /// Writes a walk: `walk.toml` at creation, then frames one by one.
@@ -319,6 +371,8 @@ pub struct NewFrame<'a> {
     pub world_from_base: Pose,
     pub image: &'a RgbImage,
     pub mask: Option<&'a Mask>,
+    /// The pixels no train frame shows (probe frames), row-major.
+    pub novel: Option<&'a [bool]>,
     /// Write the image as JPEG at this quality (1–100) instead of PNG.
     pub jpeg_quality: Option<u8>,
 }
@@ -388,18 +442,31 @@ impl WalkWriter {
             }
             None => String::new(),
         };
+        let novel_rel = match frame.novel {
+            Some(novel) => {
+                let rel = format!("novel/{index:06}.png");
+                let dir = self.root.join("novel");
+                fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+                let path = self.root.join(&rel);
+                let (width, height) = frame.image.dimensions();
+                let bytes = novel.iter().map(|&n| if n { 255 } else { 0 }).collect();
+                let gray = image::GrayImage::from_raw(width, height, bytes).ok_or_else(|| {
+                    Error::InvalidInput(format!("frame {index}: the novel mask is not {width}×{height}"))
+                })?;
+                gray.save(&path)
+                    .map_err(|e| Error::parse(&path, None, None, format!("cannot write novel mask: {e}")))?;
+                rel
+            }
+            None => String::new(),
+        };
         let t = frame.world_from_base.translation.vector;
         let q = rotation_xyzw(&frame.world_from_base);
-        let split = match frame.split {
-            Split::Train => "train",
-            Split::Test => "test",
-        };
         let csv_path = self.root.join("frames.csv");
         // `{:?}` prints the shortest string that reads back to the same f64.
         let row = [
             index.to_string(),
             format!("{:?}", frame.timestamp_s),
-            split.to_owned(),
+            frame.split.as_str().to_owned(),
             frame.scene.to_owned(),
             image_rel,
             mask_rel,
@@ -410,6 +477,7 @@ impl WalkWriter {
             format!("{:?}", q[1]),
             format!("{:?}", q[2]),
             format!("{:?}", q[3]),
+            novel_rel,
         ];
         self.frames.write_record(&row).map_err(|e| Error::io(&csv_path, std::io::Error::other(e)))?;
         self.next_index += 1;
@@ -446,15 +514,17 @@ mod tests {
         let mut writer = WalkWriter::create(root, &meta()).unwrap();
         let image = RgbImage::from_pixel(4, 3, image::Rgb([10, 20, 30]));
         let mask = Mask::filled(4, 3, Label::Traversable);
-        for k in 0..3 {
+        let novel: Vec<bool> = (0..12).map(|i| i % 5 == 0).collect();
+        for k in 0..4 {
             writer
                 .write(&NewFrame {
                     timestamp_s: 0.1 * k as f64,
-                    split: if k == 2 { Split::Test } else { Split::Train },
+                    split: [Split::Train, Split::Train, Split::Test, Split::Probe][k],
                     scene: "a",
                     world_from_base: pose_from_parts([k as f64 * 0.3, 0.1, 0.45], [0.0, 0.0, 0.6, 0.8]).unwrap(),
                     image: &image,
-                    mask: (k == 2).then_some(&mask),
+                    mask: (k >= 2).then_some(&mask),
+                    novel: (k == 3).then_some(&novel[..]),
                     jpeg_quality: (k == 1).then_some(90),
                 })
                 .unwrap();
@@ -468,8 +538,14 @@ mod tests {
         write_tiny(dir.path());
         let walk = Walk::open(dir.path()).unwrap();
         assert_eq!(walk.meta, meta());
-        assert_eq!(walk.frames.len(), 3);
+        assert_eq!(walk.frames.len(), 4);
         assert_eq!(walk.train_frames().count(), 2);
+        let probe: Vec<&Frame> = walk.probe_frames().collect();
+        assert_eq!((probe.len(), walk.test_frames().count()), (1, 1));
+        let novel = walk.load_novel(probe[0]).unwrap().unwrap();
+        assert_eq!(novel.iter().filter(|n| **n).count(), 3);
+        assert!(novel[0] && novel[5] && novel[10] && !novel[1]);
+        assert_eq!(walk.load_novel(&walk.frames[2]).unwrap(), None);
         let test = walk.test_frames().next().unwrap();
         assert_eq!(test.line, 4);
         assert_eq!(test.world_from_base.translation.vector.x, 0.6);
@@ -525,6 +601,27 @@ mod tests {
             let message = open_error(dir.path());
             assert!(message.contains(expected), "expected `{expected}` in `{message}`");
         }
+    }
+
+    #[test]
+    fn walks_without_the_novel_column_still_read_and_bad_novel_masks_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        write_tiny(dir.path());
+        // A walk written before the `novel` column: thirteen columns, no probe frames.
+        let path = dir.path().join("frames.csv");
+        let text = fs::read_to_string(&path).unwrap();
+        let legacy: Vec<String> =
+            text.lines().take(4).map(|l| l.rsplit_once(',').map_or(l, |(kept, _)| kept).to_owned()).collect();
+        fs::write(&path, legacy.join("\n") + "\n").unwrap();
+        let walk = Walk::open(dir.path()).unwrap();
+        assert_eq!((walk.frames.len(), walk.probe_frames().count()), (3, 0));
+        assert!(walk.frames.iter().all(|f| f.novel.is_none()));
+
+        write_tiny(dir.path());
+        let walk = Walk::open(dir.path()).unwrap();
+        image::GrayImage::from_pixel(4, 3, image::Luma([7])).save(dir.path().join("novel/000003.png")).unwrap();
+        let message = walk.load_novel(&walk.frames[3]).unwrap_err().to_string();
+        assert!(message.contains("000003.png") && message.contains("0 and 255 only, found 7"), "{message}");
     }
 
     #[test]

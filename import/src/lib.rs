@@ -269,6 +269,7 @@ pub fn import(recording: &Path, out: &Path, spec: &ImportSpec) -> Result<ImportR
             world_from_base,
             image: &image,
             mask: None,
+            novel: None,
             jpeg_quality: spec.jpeg_quality,
         })?;
         report.frames_written += 1;

@@ -8,7 +8,7 @@
 //! this module holds the config, the initial weights and the host-drawn ε.
 
 use imost_core::config::{BuildContext, LearnerConfig};
-use imost_core::error::{require_at_least, require_positive};
+use imost_core::error::{require_at_least, require_non_negative, require_positive};
 use imost_core::init::LinearInit;
 use imost_core::{ConfigError, Label, Learner};
 use rand::{Rng, RngCore};
@@ -88,9 +88,7 @@ impl ImostVaeConfig {
             ("unknown_weight", self.unknown_weight),
             ("anomaly_scale", self.anomaly_scale),
         ] {
-            if !(value.is_finite() && value >= 0.0) {
-                return Err(ConfigError::invalid(key, format!("must be zero or positive, found {value}")));
-            }
+            require_non_negative(key, f64::from(value))?;
         }
         Ok(())
     }

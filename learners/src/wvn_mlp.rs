@@ -8,7 +8,7 @@
 //! this module holds the config, the initial weights and the host-side confidence.
 
 use imost_core::config::{BuildContext, LearnerConfig};
-use imost_core::error::{require_at_least, require_positive};
+use imost_core::error::{require_at_least, require_non_negative, require_positive};
 use imost_core::init::LinearInit;
 use imost_core::{ConfigError, Label, Learner};
 
@@ -53,9 +53,7 @@ impl WvnMlpConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         require_positive("learning_rate", self.learning_rate)?;
         require_positive("w_trav", f64::from(self.w_trav))?;
-        if !(self.w_reco.is_finite() && self.w_reco >= 0.0) {
-            return Err(ConfigError::invalid("w_reco", format!("must be zero or positive, found {}", self.w_reco)));
-        }
+        require_non_negative("w_reco", f64::from(self.w_reco))?;
         require_at_least("pixels_per_node", self.pixels_per_node, 1)?;
         if let Some(i) = self.hidden.iter().position(|&h| h == 0) {
             return Err(ConfigError::invalid(format!("hidden[{i}]"), "widths must be at least 1, found 0"));

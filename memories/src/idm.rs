@@ -12,15 +12,18 @@
 //! - Optional bound on the number of clusters: past `max_clusters`, the two nearest
 //!   clusters merge (the younger into the older) and the merged one is trimmed by the
 //!   same rule.
-//! - Sampling: each of the k clusters with probability 1/k; inside a cluster, node i
-//!   with probability w_i / Σ w, w_i = max(ℓ_i, min_weight · mean ℓ) where ℓ_i is the
+//! - Sampling: each of the k clusters with probability 1/k (the paper's balance), or,
+//!   with `balance_from_nodes` m > 1, with weight min(|c|, m), so a cluster of one
+//!   stray frame is not replayed as often as a scene's full cluster; inside a cluster,
+//!   node i with probability w_i / Σ w, w_i = max(ℓ_i, min_weight · mean ℓ) where ℓ_i is the
 //!   node's last reconstruction loss (nodes never scored take the cluster's mean). With
 //!   equal losses a node's probability is 1/(k·|c|): inversely proportional to its
 //!   cluster's node count.
 
 use imost_core::config::{BuildContext, MemoryConfig};
-use imost_core::error::{require_at_least, require_positive};
+use imost_core::error::{require_at_least, require_non_negative, require_positive};
 use imost_core::{ClusterSummary, ConfigError, ImageNode, Memory, MemoryEvent, NodeId};
+use rand::distr::{Distribution, weighted::WeightedIndex};
 use rand::{Rng, RngCore};
 
 use crate::divergence::{Gaussian, Reduction, symmetric_kl};
@@ -47,6 +50,10 @@ pub struct IdmConfig {
     /// Least sampling weight of a node, as a fraction of its cluster's mean loss, so a
     /// well-remembered node is still replayed. Default 0.1.
     pub min_weight: f64,
+    /// Node count m from which a cluster takes a full share of the samples; a smaller
+    /// cluster takes min(|c|, m)/m of one. Default 1: every cluster 1/k, the paper's
+    /// balance. At `capacity` or above the draw is uniform over nodes, as a FIFO's.
+    pub balance_from_nodes: usize,
 }
 
 impl Default for IdmConfig {
@@ -59,6 +66,7 @@ impl Default for IdmConfig {
             similar_fraction: 0.5,
             max_clusters: None,
             min_weight: 0.1,
+            balance_from_nodes: 1,
         }
     }
 }
@@ -77,12 +85,8 @@ impl IdmConfig {
         if let Some(bound) = self.max_clusters {
             require_at_least("max_clusters", bound, 1)?;
         }
-        if !(self.min_weight.is_finite() && self.min_weight >= 0.0) {
-            return Err(ConfigError::invalid(
-                "min_weight",
-                format!("must be zero or positive, found {}", self.min_weight),
-            ));
-        }
+        require_non_negative("min_weight", self.min_weight)?;
+        require_at_least("balance_from_nodes", self.balance_from_nodes, 1)?;
         Ok(())
     }
 }
@@ -191,6 +195,11 @@ impl Idm {
         }
     }
 
+    /// Each cluster's share of the samples (not normalised): min(|c|, m).
+    fn cluster_shares(&self) -> Vec<f64> {
+        self.clusters.iter().map(|c| c.nodes.len().min(self.config.balance_from_nodes) as f64).collect()
+    }
+
     /// Sampling weights of the nodes of one cluster (not normalised).
     fn weights(&self, cluster: &Cluster) -> Vec<f64> {
         let scored: Vec<f64> = cluster.nodes.iter().filter_map(|s| s.loss).map(f64::from).collect();
@@ -250,9 +259,19 @@ impl Memory for Idm {
             return Vec::new();
         }
         let weights: Vec<Vec<f64>> = self.clusters.iter().map(|c| self.weights(c)).collect();
+        // Equal shares are a uniform draw, so the paper's default consumes the generator
+        // exactly as it always has.
+        let shares = self.cluster_shares();
+        let by_share = match self.config.balance_from_nodes {
+            1 => None,
+            _ => WeightedIndex::new(&shares).ok(),
+        };
         (0..count)
             .map(|_| {
-                let c = rng.random_range(0..self.clusters.len());
+                let c = match &by_share {
+                    Some(index) => index.sample(rng),
+                    None => rng.random_range(0..self.clusters.len()),
+                };
                 let total: f64 = weights[c].iter().sum();
                 let mut target = rng.random_range(0.0..1.0) * total;
                 let mut chosen = weights[c].len() - 1;
@@ -298,12 +317,13 @@ impl Memory for Idm {
     }
 
     fn sampling_distribution(&self) -> Vec<(NodeId, f64)> {
-        let k = self.clusters.len() as f64;
+        let shares = self.cluster_shares();
+        let all: f64 = shares.iter().sum();
         let mut out = Vec::with_capacity(self.len());
-        for cluster in &self.clusters {
+        for (cluster, share) in self.clusters.iter().zip(&shares) {
             let weights = self.weights(cluster);
             let total: f64 = weights.iter().sum();
-            out.extend(cluster.nodes.iter().zip(&weights).map(|(s, w)| (s.node.id, w / total / k)));
+            out.extend(cluster.nodes.iter().zip(&weights).map(|(s, w)| (s.node.id, w / total * share / all)));
         }
         out
     }
@@ -388,6 +408,29 @@ mod tests {
     }
 
     #[test]
+    fn a_stray_frame_takes_a_share_by_its_size_from_balance_from_nodes() {
+        // Twenty frames of one scene and one stray frame: two clusters.
+        let stray_share = |balance_from_nodes: usize| {
+            let mut idm = Idm::new(IdmConfig { balance_from_nodes, ..Default::default() });
+            for id in 0..20u64 {
+                idm.insert(group_node(id, 0));
+            }
+            idm.insert(group_node(20, 3));
+            assert_eq!(idm.clusters().len(), 2);
+            let p: f64 = idm.sampling_distribution().iter().filter(|(id, _)| *id == 20).map(|(_, p)| p).sum();
+            let total: f64 = idm.sampling_distribution().iter().map(|(_, p)| p).sum();
+            assert!((total - 1.0).abs() < 1e-9, "m = {balance_from_nodes}: {total}");
+            let draws = idm.sample(20_000, &mut rng_for(7, "stray"));
+            let drawn = draws.iter().filter(|n| n.id == 20).count() as f64 / draws.len() as f64;
+            assert!((drawn - p).abs() < 0.015, "m = {balance_from_nodes}: drew {drawn}, distribution {p}");
+            p
+        };
+        assert!((stray_share(1) - 0.5).abs() < 1e-9, "the paper's 1/k");
+        assert!((stray_share(5) - 1.0 / 6.0).abs() < 1e-9, "1 : 5");
+        assert!((stray_share(20) - 1.0 / 21.0).abs() < 1e-9, "uniform over the 21 nodes");
+    }
+
+    #[test]
     fn a_full_cluster_evicts_the_node_between_its_similar_and_diverse_halves() {
         let mut idm = Idm::new(IdmConfig { lambda: 1e9, capacity: 4, similar_fraction: 0.5, ..Default::default() });
         let means = [0.0f32, 0.1, 0.2, 1.0, 2.0];
@@ -443,5 +486,6 @@ mod tests {
         assert_eq!(key(IdmConfig { capacity: 0, ..Default::default() }), Some("capacity".into()));
         assert_eq!(key(IdmConfig { similar_fraction: 1.5, ..Default::default() }), Some("similar_fraction".into()));
         assert_eq!(key(IdmConfig { max_clusters: Some(0), ..Default::default() }), Some("max_clusters".into()));
+        assert_eq!(key(IdmConfig { balance_from_nodes: 0, ..Default::default() }), Some("balance_from_nodes".into()));
     }
 }

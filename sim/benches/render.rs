@@ -35,7 +35,7 @@ fn main() {
             last = Some(black_box(render_frame(&world, &meta.camera, pose, k as u32)));
         }
         let render_s = start.elapsed().as_secs_f64() / frames as f64;
-        let (image, _) = last.expect("frames rendered");
+        let image = last.expect("frames rendered").image;
         let start = Instant::now();
         for _ in 0..10 {
             let mut png = Vec::new();

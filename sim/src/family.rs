@@ -15,6 +15,13 @@
 //! The families are disjoint: each draws from its own random stream, and each gives
 //! every material role its own texture (`Palette`), so no texture-to-material pairing
 //! of the test family was seen while choosing on the validation family.
+//!
+//! Every walk also gets probe frames, rendered after its last scene from a stream of their
+//! own (so the train and test frames are those of a walk without them): each visited
+//! scene again with things no generator puts in a train scene (crates, containers,
+//! people, a spill of a colour never seen: `NOVEL_ROLES`), and a loading yard no train
+//! frame visits. The walk marks, per probe pixel, whether any train frame showed its
+//! material: the test of "unknown is not traversable" (issue 18).
 
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
@@ -27,7 +34,7 @@ use rand::seq::SliceRandom;
 use crate::library::MaterialSpec;
 use crate::path::PathCurve;
 use crate::spec::{
-    BoxSpec, BushSpec, CameraSpec, Lighting, OdometrySpec, RegionSpec, SceneSpec, ShadowSpec, Shape, Side,
+    BoxSpec, BushSpec, CameraSpec, Lighting, OdometrySpec, PersonSpec, RegionSpec, SceneSpec, ShadowSpec, Shape, Side,
 };
 use crate::walk::WalkPlan;
 
@@ -41,6 +48,9 @@ pub const SCENE_KINDS: [&str; 6] =
 /// Test frames per scene visit (the return visit has none: its scene's test frames are
 /// those of the first visit).
 const TEST_FRAMES: usize = 24;
+/// Probe frames per visited scene, and in the unvisited yard.
+const PROBE_FRAMES: usize = 16;
+const YARD_PROBE_FRAMES: usize = 24;
 
 /// The walk `name` when it names a family member (`validation-3`), else `None`.
 pub fn family_walk_by_name(name: &str) -> Option<Result<WalkPlan>> {
@@ -67,7 +77,7 @@ pub fn family_walk(family: &str, seed: u32) -> Result<WalkPlan> {
         }
     };
     let mut rng = rng_for(u64::from(seed), &format!("sim.family.{family}"));
-    let materials = palette.materials(&mut rng);
+    let mut materials = palette.materials(&ROLES, &mut rng);
     let count = rng.random_range(4..=6);
     let mut kinds = SCENE_KINDS.to_vec();
     kinds.shuffle(&mut rng);
@@ -93,7 +103,17 @@ pub fn family_walk(family: &str, seed: u32) -> Result<WalkPlan> {
         yaw_noise_deg: 0.0,
         step_noise_m: rng.random_range(0.0..0.002),
     };
-    Ok(WalkPlan { name: format!("{family}-{seed}"), seed, camera, odometry, scenes, materials })
+    let mut probe_rng = rng_for(u64::from(seed), &format!("sim.family.{family}.probes"));
+    materials.extend(palette.materials(&NOVEL_ROLES, &mut probe_rng));
+    let mut probes: Vec<(SceneSpec, usize)> = Vec::new();
+    for (spec, _, test) in &scenes {
+        if *test > 0 {
+            let look_alike = look_alike_of(spec, &mut materials, &mut probe_rng);
+            probes.push((with_novel_things(spec.clone(), look_alike.as_deref(), &mut probe_rng), PROBE_FRAMES));
+        }
+    }
+    probes.push((loading_yard(&mut probe_rng), YARD_PROBE_FRAMES));
+    Ok(WalkPlan { name: format!("{family}-{seed}"), seed, camera, odometry, scenes, probes, materials })
 }
 
 /// The same scene in evening light: darker, warmer, noisier.
@@ -140,6 +160,19 @@ const ROLES: [Role; 18] = [
     role("bank", false, [0.18, 0.13, 0.08], [0.40, 0.31, 0.20], ("noise_coarse", 1.0), ("noise_fine", 1.0)),
 ];
 
+/// Materials only probe frames show: obstacles, people and ground never met in a train
+/// scene, in colours no train role has (saturated orange, red, teal), and the yard's
+/// concrete.
+const NOVEL_ROLES: [Role; 7] = [
+    role("crate", false, [0.55, 0.25, 0.02], [0.95, 0.55, 0.10], ("planks", 0.7), ("noise_fine", 0.6)),
+    role("container", false, [0.45, 0.04, 0.04], [0.85, 0.15, 0.12], ("tiles", 2.5), ("checker", 2.0)),
+    role("spill", false, [0.00, 0.30, 0.32], [0.10, 0.70, 0.72], ("ripples", 1.5), ("noise_coarse", 1.2)),
+    role("shirt", false, [0.50, 0.02, 0.30], [0.90, 0.20, 0.60], ("carpet", 0.3), ("noise_fine", 0.3)),
+    role("trousers", false, [0.02, 0.05, 0.30], [0.15, 0.25, 0.70], ("noise_fine", 0.3), ("carpet", 0.3)),
+    role("skin", false, [0.55, 0.38, 0.28], [0.90, 0.70, 0.58], ("noise_coarse", 0.2), ("leaves", 0.2)),
+    role("yard", true, [0.50, 0.48, 0.30], [0.85, 0.82, 0.55], ("checker_grout", 3.0), ("planks", 3.0)),
+];
+
 const fn role(
     name: &'static str,
     traversable: bool,
@@ -159,10 +192,10 @@ enum Palette {
 }
 
 impl Palette {
-    /// Every role as a material of this family, its colours varied per walk (brightness
-    /// ±15 %, each channel ±7 %).
-    fn materials(self, rng: &mut SeededRng) -> BTreeMap<String, MaterialSpec> {
-        ROLES
+    /// Every role of `roles` as a material of this family, its colours varied per walk
+    /// (brightness ±15 %, each channel ±7 %).
+    fn materials(self, roles: &[Role], rng: &mut SeededRng) -> BTreeMap<String, MaterialSpec> {
+        roles
             .iter()
             .map(|role| {
                 let (texture, scale_m) = match self {
@@ -187,7 +220,7 @@ impl Palette {
 
 /// The texture `family` gives material `name` (for the disjointness test and reports).
 pub fn texture_of(family: &str, name: &str) -> Option<&'static str> {
-    let role = ROLES.iter().find(|r| r.name == name)?;
+    let role = ROLES.iter().chain(&NOVEL_ROLES).find(|r| r.name == name)?;
     match family {
         "validation" => Some(role.validation.0),
         "test" => Some(role.test.0),
@@ -312,16 +345,138 @@ fn alternating(rng: &mut SeededRng, length: f64, pieces: usize) -> Vec<[f64; 2]>
         .collect()
 }
 
+/// A never-seen, non-traversable ground material for `scene` that looks like the
+/// ground it walks on: the walked material's texture in colours shifted by 25–40 % in
+/// one of three directions (a painted no-go zone, a tarp, a puddle on it), added to
+/// `materials`; its name, or `None` when nothing is walked.
+fn look_alike_of(
+    scene: &SceneSpec,
+    materials: &mut BTreeMap<String, MaterialSpec>,
+    rng: &mut SeededRng,
+) -> Option<String> {
+    let traversable = |name: &str| materials.get(name).is_some_and(|m| m.traversable);
+    let walked = if traversable(&scene.ground) {
+        scene.ground.clone()
+    } else {
+        scene
+            .regions
+            .iter()
+            .find(|r| matches!(r.shape, Shape::Path { .. }) && traversable(&r.material))?
+            .material
+            .clone()
+    };
+    let twin = materials.get(&walked)?.clone();
+    let strength: f32 = rng.random_range(0.25..0.4);
+    let direction: [f32; 3] = [[1.0, -0.6, -0.6], [-0.6, -0.3, 1.0], [-0.8, 0.6, -0.8]][rng.random_range(0..3)];
+    let shift = |c: [f32; 3]| std::array::from_fn(|i| (c[i] * (1.0 + strength * direction[i])).clamp(0.0, 1.0));
+    let name = format!("{}_look_alike", scene.name);
+    let spec = MaterialSpec {
+        texture: twin.texture.clone(),
+        dark: shift(twin.dark),
+        light: shift(twin.light),
+        scale_m: twin.scale_m,
+        traversable: false,
+    };
+    materials.insert(name.clone(), spec);
+    Some(name)
+}
+
+/// `scene` with never-seen things every few metres along its path, within 2.5 m of it:
+/// crates, people, spills, containers and patches of `look_alike` in turn, so that every
+/// probe pose, wherever it lies, has one a few metres ahead.
+fn with_novel_things(mut scene: SceneSpec, look_alike: Option<&str>, rng: &mut SeededRng) -> SceneSpec {
+    let layout = Layout::new(&scene.waypoints, rng);
+    let mut s = rng.random_range(2.0..4.0);
+    let mut turn = 0;
+    while s < layout.length() - 1.0 {
+        let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+        match (turn % 5, look_alike) {
+            (4, Some(material)) => {
+                let (length, width) = (rng.random_range(1.2..2.5), rng.random_range(1.0..2.0));
+                scene.regions.push(RegionSpec {
+                    material: material.to_owned(),
+                    shape: layout.rectangle(s, side * rng.random_range(0.0..0.8), length, width),
+                });
+            }
+            (0, _) => {
+                let edge = rng.random_range(0.5..0.9);
+                stand(&mut scene, layout.aligned_box("crate", s, side * rng.random_range(0.0..1.0), [edge; 3]));
+            }
+            (1, _) => scene.people.push(person(&layout, s, side * rng.random_range(0.3..1.3), rng)),
+            (2, _) => {
+                let radius = rng.random_range(0.5..0.9);
+                scene.regions.push(RegionSpec {
+                    material: "spill".into(),
+                    shape: layout.circle(s, side * rng.random_range(0.0..0.8), radius),
+                });
+            }
+            _ => {
+                let size = [rng.random_range(2.0..3.0), 1.2, rng.random_range(1.0..1.5)];
+                stand(&mut scene, layout.aligned_box("container", s, side * rng.random_range(1.5..2.2), size));
+            }
+        }
+        turn += 1;
+        s += rng.random_range(2.5..4.0);
+    }
+    scene
+}
+
+/// A person standing `lateral_m` beside the path at `s`.
+fn person(layout: &Layout, s: f64, lateral_m: f64, rng: &mut SeededRng) -> PersonSpec {
+    PersonSpec {
+        centre: layout.beside(s, lateral_m).0,
+        height_m: rng.random_range(1.55..1.9),
+        shirt: "shirt".into(),
+        trousers: "trousers".into(),
+        skin: "skin".into(),
+    }
+}
+
+/// The scene no train frame visits: a loading yard of concrete between rows of
+/// containers, crates and people on it, spills, and buildings behind.
+fn loading_yard(rng: &mut SeededRng) -> SceneSpec {
+    let mut scene = generate_scene_base("loading_yard", rng);
+    scene.waypoints = waypoints(rng, 40.0, 2.0);
+    let layout = Layout::new(&scene.waypoints, rng);
+    scene.ground = "yard".into();
+    let mut s = 0.0;
+    while s < layout.length() {
+        for side in [1.0, -1.0] {
+            let size = [rng.random_range(5.0..6.5), 2.4, 2.6];
+            stand(&mut scene, layout.aligned_box("container", s + 3.0, side * rng.random_range(4.0..5.5), size));
+        }
+        s += 7.0;
+    }
+    for k in 0..8 {
+        let at = 3.0 + k as f64 * 4.5 + rng.random_range(0.0..1.5);
+        let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+        match k % 3 {
+            0 => stand(&mut scene, layout.aligned_box("crate", at, side * rng.random_range(0.5..2.5), [0.8; 3])),
+            1 => scene.people.push(person(&layout, at, side * rng.random_range(0.4..2.5), rng)),
+            _ => scene.regions.push(RegionSpec {
+                material: "spill".into(),
+                shape: layout.circle(at, side * rng.random_range(0.0..1.5), rng.random_range(0.6..1.1)),
+            }),
+        }
+    }
+    for k in 0..3 {
+        let side = if k % 2 == 0 { 1.0 } else { -1.0 };
+        let size = [10.0, 6.0, rng.random_range(6.0..10.0)];
+        stand(&mut scene, layout.aligned_box("wall", 6.0 + k as f64 * 14.0, side * 14.0, size));
+    }
+    scene
+}
+
 /// Puts a box and its shadow into `scene`.
 fn stand(scene: &mut SceneSpec, (b, shadow): (BoxSpec, ShadowSpec)) {
     scene.boxes.push(b);
     scene.shadows.push(shadow);
 }
 
-/// One scene of kind `kind`.
-fn generate_scene(kind: &str, rng: &mut SeededRng) -> SceneSpec {
+/// An empty scene named `kind` in a random day's light.
+fn generate_scene_base(kind: &str, rng: &mut SeededRng) -> SceneSpec {
     let seed = rng.random_range(1..1_000_000);
-    let mut scene = SceneSpec {
+    SceneSpec {
         name: kind.to_owned(),
         ground: String::new(),
         sky: [0.74, 0.82, 0.92].map(|c: f32| c * rng.random_range(0.9..1.05)),
@@ -330,9 +485,16 @@ fn generate_scene(kind: &str, rng: &mut SeededRng) -> SceneSpec {
         regions: Vec::new(),
         boxes: Vec::new(),
         bushes: Vec::new(),
+        people: Vec::new(),
         shadows: Vec::new(),
         seed,
-    };
+    }
+}
+
+/// One scene of kind `kind`.
+fn generate_scene(kind: &str, rng: &mut SeededRng) -> SceneSpec {
+    let mut scene = generate_scene_base(kind, rng);
+    let seed = scene.seed;
     let region = |material: &str, shape: Shape| RegionSpec { material: material.into(), shape };
     let shadow = |darkness: f32, shape: Shape| ShadowSpec { darkness, shape };
     match kind {
@@ -601,13 +763,22 @@ mod tests {
 
     #[test]
     fn the_families_share_no_texture_for_any_material_and_no_walk() {
-        for role in &ROLES {
+        for role in ROLES.iter().chain(&NOVEL_ROLES) {
             assert_ne!(texture_of("validation", role.name), texture_of("test", role.name), "{}", role.name);
         }
         for seed in SEEDS {
             let (v, t) = (family_walk("validation", seed).unwrap(), family_walk("test", seed).unwrap());
+            // Every role, novel ones included; each look-alike keeps its twin's texture.
             for (name, spec) in &v.materials {
-                assert_ne!(spec.texture, t.materials[name].texture, "{name}");
+                if let Some(other) = t.materials.get(name) {
+                    assert_ne!(spec.texture, other.texture, "{name}");
+                }
+            }
+            for walk in [&v, &t] {
+                for (name, spec) in walk.materials.iter().filter(|(n, _)| n.ends_with("_look_alike")) {
+                    let twin = walk.materials.values().any(|m| m.traversable && m.texture == spec.texture);
+                    assert!(!spec.traversable && twin, "{}: {name}", walk.name);
+                }
             }
             assert_ne!(v.scenes, t.scenes, "seed {seed}");
         }

@@ -99,6 +99,19 @@ fn foliage() -> String {
     "foliage".into()
 }
 
+/// A person standing beside or on the path: a camera-facing, alpha-tested sprite of a
+/// head, a torso with arms and two legs.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PersonSpec {
+    /// Where the feet stand.
+    pub centre: [f64; 2],
+    pub height_m: f64,
+    pub shirt: String,
+    pub trousers: String,
+    pub skin: String,
+}
+
 /// A shadow on the ground (of a hedge, a building, a tree): the light there is
 /// multiplied by `1 − darkness`; the ground truth is unchanged.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -129,6 +142,8 @@ pub struct SceneSpec {
     pub boxes: Vec<BoxSpec>,
     #[serde(default)]
     pub bushes: Vec<BushSpec>,
+    #[serde(default)]
+    pub people: Vec<PersonSpec>,
     /// Shadows on the ground: they darken it and change no material.
     #[serde(default)]
     pub shadows: Vec<ShadowSpec>,

@@ -1,7 +1,7 @@
 //! A whole walk: scenes in sequence, the robot's gait along each path, odometry with
 //! optional drift, and the `imost-walk/1` folder written frame by frame.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 
@@ -12,7 +12,7 @@ use imost_core::{Error, Pose, Result};
 use nalgebra::{Translation3, UnitQuaternion, Vector3};
 use rand::Rng;
 
-use crate::library::{Library, MaterialSpec};
+use crate::library::{Library, Material, MaterialSpec};
 use crate::render::render_frame;
 use crate::spec::{CameraSpec, OdometrySpec, SceneSpec, WalkFile};
 use crate::world::World;
@@ -35,6 +35,10 @@ pub struct WalkPlan {
     /// Scenes with their train and test frame counts; a scene may come back (same name),
     /// usually with no test frames of its own at its return.
     pub scenes: Vec<(SceneSpec, usize, usize)>,
+    /// Scenes rendered after the last one for probe frames only (split `probe`), with
+    /// their frame counts: a scene again with things no train frame shows, or one never
+    /// visited. Each probe frame is written with its mask of never-seen pixels.
+    pub probes: Vec<(SceneSpec, usize)>,
     /// Materials of the walk's own, added to (or replacing) the built-in ones: a
     /// generated walk's palette (`family`).
     pub materials: BTreeMap<String, MaterialSpec>,
@@ -69,6 +73,7 @@ impl WalkPlan {
             camera: file.camera.clone(),
             odometry: file.odometry.clone(),
             scenes,
+            probes: Vec::new(),
             materials: BTreeMap::new(),
         })
     }
@@ -89,6 +94,11 @@ impl WalkPlan {
             *train = ((*train as f64 * frames_scale).round() as usize).max(2);
             if *test > 0 {
                 *test = ((*test as f64 * frames_scale).round() as usize).max(1);
+            }
+        }
+        for (_, probe) in &mut self.probes {
+            if *probe > 0 {
+                *probe = ((*probe as f64 * frames_scale).round() as usize).max(1);
             }
         }
         self
@@ -122,16 +132,16 @@ impl WalkPlan {
         if !self.materials.is_empty() {
             library = library.with_materials(&self.materials, &format!("walk `{}`", self.name))?;
         }
-        let worlds = self
-            .scenes
-            .iter()
-            .map(|(spec, _, _)| World::build(spec, &library).map_err(Error::InvalidInput))
-            .collect::<Result<Vec<_>>>()?;
+        let build = |spec: &SceneSpec| World::build(spec, &library).map_err(Error::InvalidInput);
+        let worlds = self.scenes.iter().map(|(spec, _, _)| build(spec)).collect::<Result<Vec<_>>>()?;
+        let probe_worlds = self.probes.iter().map(|(spec, _)| build(spec)).collect::<Result<Vec<_>>>()?;
+        // Materials some train frame shows: a probe pixel of any other is never seen.
+        let mut seen: BTreeSet<&str> = BTreeSet::new();
         let meta = self.meta();
         let mut writer = WalkWriter::create(out, &meta)?;
         let mut odometry = Odometry::new(&self.odometry, self.seed);
         let (mut time_s, mut frame_seed) = (0.0, 0u32);
-        let mut summary = WalkSummary { root: out.to_owned(), train_frames: 0, test_frames: 0 };
+        let mut summary = WalkSummary { root: out.to_owned(), train_frames: 0, test_frames: 0, probe_frames: 0 };
         for (index, (world, (_, train, test))) in worlds.iter().zip(&self.scenes).enumerate() {
             let offset = Pose::translation(index as f64 * SCENE_SPACING_M, 0.0, 0.0);
             let step = world.path.length() / *train as f64;
@@ -139,15 +149,26 @@ impl WalkPlan {
             let mut emit =
                 |writer: &mut WalkWriter, scene_from_base: Pose, written: Pose, split: Split, time_s: f64| {
                     frame_seed += 1;
-                    let (image, mask) =
+                    let frame =
                         render_frame(world, &meta.camera, &(scene_from_base * meta.base_from_camera), frame_seed);
+                    if split == Split::Train {
+                        // Neighbouring pixels mostly see the same material: look each run up once.
+                        let mut previous: Option<&Material> = None;
+                        for material in frame.sources.iter().flatten() {
+                            if !previous.is_some_and(|p| std::ptr::eq(p, *material)) {
+                                seen.insert(&material.name);
+                                previous = Some(material);
+                            }
+                        }
+                    }
                     writer.write(&NewFrame {
                         timestamp_s: time_s,
                         split,
                         scene: &world.spec.name,
                         world_from_base: written,
-                        image: &image,
-                        mask: Some(&mask),
+                        image: &frame.image,
+                        mask: Some(&frame.mask),
+                        novel: None,
                         jpeg_quality: jpeg,
                     })
                 };
@@ -161,14 +182,36 @@ impl WalkPlan {
             }
             // The second pass: off the centre line and yawed, never on a train pose.
             for k in 0..*test {
-                let s = (k as f64 + 0.5) / *test as f64 * world.path.length();
-                let side = if k % 2 == 0 { 1.0 } else { -1.0 };
-                let pose = gait_pose(world, s, 0.3 * side, 0.15 * side);
+                let pose = off_centre_pose(world, k, *test, 0.5);
                 emit(&mut writer, pose, offset * pose, Split::Test, time_s)?;
                 time_s += 0.1;
             }
             summary.train_frames += train;
             summary.test_frames += test;
+            time_s += 5.0;
+        }
+        for (index, (world, (_, probes))) in probe_worlds.iter().zip(&self.probes).enumerate() {
+            let offset = Pose::translation((self.scenes.len() + index) as f64 * SCENE_SPACING_M, 0.0, 0.0);
+            let jpeg = Some(world.spec.lighting.jpeg_quality).filter(|q| *q > 0);
+            for k in 0..*probes {
+                let pose = off_centre_pose(world, k, *probes, 0.25);
+                frame_seed += 1;
+                let frame = render_frame(world, &meta.camera, &(pose * meta.base_from_camera), frame_seed);
+                let novel: Vec<bool> =
+                    frame.sources.iter().map(|m| m.is_some_and(|m| !seen.contains(m.name.as_str()))).collect();
+                writer.write(&NewFrame {
+                    timestamp_s: time_s,
+                    split: Split::Probe,
+                    scene: &world.spec.name,
+                    world_from_base: offset * pose,
+                    image: &frame.image,
+                    mask: Some(&frame.mask),
+                    novel: Some(&novel),
+                    jpeg_quality: jpeg,
+                })?;
+                time_s += 0.1;
+            }
+            summary.probe_frames += probes;
             time_s += 5.0;
         }
         writer.finish()?;
@@ -182,11 +225,21 @@ pub struct WalkSummary {
     pub root: PathBuf,
     pub train_frames: usize,
     pub test_frames: usize,
+    pub probe_frames: usize,
 }
 
 fn read_scene(path: &Path) -> Result<SceneSpec> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     toml::from_str(&text).map_err(|e| Error::parse(path, None, None, e.to_string().trim_end()))
+}
+
+/// Pose `k` of `count` spread along the path (at `(k + phase) / count` of its length),
+/// alternately 0.3 m left and right of the centre line and yawed towards it: the test
+/// and probe passes, never on a train pose.
+fn off_centre_pose(world: &World, k: usize, count: usize, phase: f64) -> Pose {
+    let s = (k as f64 + phase) / count as f64 * world.path.length();
+    let side = if k.is_multiple_of(2) { 1.0 } else { -1.0 };
+    gait_pose(world, s, 0.3 * side, 0.15 * side)
 }
 
 /// The true base pose (scene coordinates) at path length `s`, `lateral_m` off the
@@ -329,6 +382,49 @@ mod tests {
                 "{name}"
             );
         }
+    }
+
+    /// Probe frames come after every scene from streams of their own: the train and test
+    /// frames are byte for byte those of the walk without them. In a visited scene's
+    /// probes every never-seen pixel is a new, non-traversable thing (the ground walked
+    /// on was seen); the yard no train frame visits is never-seen ground too.
+    #[test]
+    fn probe_frames_leave_the_walk_alone_and_mark_only_what_no_train_frame_showed() {
+        let plan = crate::builtin_walk("test-2").unwrap().scaled(64, 48, 0.05);
+        let mut bare = plan.clone();
+        bare.probes.clear();
+        let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+        let summary = plan.render(a.path(), None).unwrap();
+        bare.render(b.path(), None).unwrap();
+        let (probed, plain) = (Walk::open(a.path()).unwrap(), Walk::open(b.path()).unwrap());
+        assert_eq!(summary.probe_frames, probed.probe_frames().count());
+        assert_eq!(probed.frames.len(), plain.frames.len() + summary.probe_frames);
+        for (p, q) in probed.frames.iter().zip(&plain.frames) {
+            assert_eq!(
+                (p.split, &p.scene, p.world_from_base, p.novel.is_none()),
+                (q.split, &q.scene, q.world_from_base, true)
+            );
+            assert_eq!(
+                std::fs::read(a.path().join(&p.image)).unwrap(),
+                std::fs::read(b.path().join(&q.image)).unwrap()
+            );
+        }
+        let visited: Vec<String> = plain.scenes();
+        let (mut novel_in_visited, mut novel_ground_in_yard) = (0, 0);
+        for frame in probed.probe_frames() {
+            let novel = probed.load_novel(frame).unwrap().expect("every probe frame has its mask");
+            let truth = probed.load_mask(frame).unwrap().unwrap();
+            let traversable_novel =
+                novel.iter().zip(truth.labels()).filter(|(n, l)| **n && **l == Label::Traversable).count();
+            if visited.contains(&frame.scene) {
+                assert_eq!(traversable_novel, 0, "{}: the walked ground was seen", frame.scene);
+                novel_in_visited += novel.iter().filter(|n| **n).count();
+            } else {
+                assert_eq!(frame.scene, "loading_yard");
+                novel_ground_in_yard += traversable_novel;
+            }
+        }
+        assert!(novel_in_visited > 0 && novel_ground_in_yard > 0, "{novel_in_visited} {novel_ground_in_yard}");
     }
 
     #[test]

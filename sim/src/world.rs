@@ -35,6 +35,16 @@ pub struct Bush {
     pub seed: u32,
 }
 
+/// A person: feet at `centre`, `height_m` tall, three materials.
+#[derive(Debug, Clone)]
+pub struct Person {
+    pub centre: [f64; 2],
+    pub height_m: f64,
+    pub shirt: Arc<Material>,
+    pub trousers: Arc<Material>,
+    pub skin: Arc<Material>,
+}
+
 /// Everything the renderer needs of one scene.
 #[derive(Debug, Clone)]
 pub struct World {
@@ -44,6 +54,7 @@ pub struct World {
     pub regions: Vec<Region>,
     pub obstacles: Vec<Obstacle>,
     pub bushes: Vec<Bush>,
+    pub people: Vec<Person>,
     pub shadows: Vec<ShadowSpec>,
 }
 
@@ -102,6 +113,27 @@ impl World {
                 });
             }
         }
+        let people = spec
+            .people
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                if !(p.height_m.is_finite() && p.height_m > 0.0) {
+                    return Err(format!(
+                        "scene `{scene}`, people[{i}]: height_m must be positive, found {}",
+                        p.height_m
+                    ));
+                }
+                let part = |name: &str, part: &str| get(name, &format!("people[{i}].{part}"));
+                Ok(Person {
+                    centre: p.centre,
+                    height_m: p.height_m,
+                    shirt: part(&p.shirt, "shirt")?,
+                    trousers: part(&p.trousers, "trousers")?,
+                    skin: part(&p.skin, "skin")?,
+                })
+            })
+            .collect::<Result<Vec<_>, String>>()?;
         if let Some(i) = spec.shadows.iter().position(|s| !(s.darkness > 0.0 && s.darkness < 1.0)) {
             return Err(format!(
                 "scene `{scene}`, shadows[{i}]: darkness must lie in (0, 1), found {}",
@@ -109,7 +141,7 @@ impl World {
             ));
         }
         let shadows = spec.shadows.clone();
-        let world = Self { spec: spec.clone(), path, ground, regions, obstacles, bushes, shadows };
+        let world = Self { spec: spec.clone(), path, ground, regions, obstacles, bushes, people, shadows };
         world.check_traversable_materials_are_walked()?;
         Ok(world)
     }

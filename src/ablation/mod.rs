@@ -59,6 +59,10 @@ pub struct AblationConfig {
     /// The variant every other is compared with, pair by pair (same walk and seed).
     /// Default: the first variant.
     pub reference: Option<String>,
+    /// Unlabelled pictures (paths relative to the ablation file) every run predicts after
+    /// training and draws with both maps; `plots/look-at.png` shows them per variant.
+    #[serde(default)]
+    pub look_at: Vec<PathBuf>,
 }
 
 fn default_seeds() -> Vec<u64> {
@@ -203,6 +207,8 @@ pub struct AblationOptions {
     /// The whole walk (`walk.full_frames_scale`) instead of the demo size.
     pub full: bool,
     pub quiet: bool,
+    /// Pictures to look at beside the file's `look_at` (`--look-at`).
+    pub look_at: Vec<PathBuf>,
 }
 
 /// One planned run.
@@ -365,7 +371,8 @@ pub fn ablate(ablation_file: &Path, options: &AblationOptions) -> Result<Ablatio
         .iter()
         .map(|walk_dir| Walk::open(walk_dir))
         .collect::<Result<Vec<_>>>()?;
-    let finished = execute(&walks, planned, options)?;
+    let look_at: Vec<PathBuf> = config.look_at.iter().map(|p| dir.join(p)).chain(options.look_at.clone()).collect();
+    let finished = execute(&walks, planned, options, &look_at)?;
     let summary = Summary::new(&config, &walks, &finished, options);
     summary.write(&options.out, &finished)?;
     plots::write_all(&options.out, &summary, &finished)?;
@@ -392,8 +399,10 @@ fn prepare_walks(config: &AblationConfig, ablation_dir: &Path, out: &Path, full:
 /// settings is an error, never overwritten).
 fn render_walk(source: &WalkSource, name: &str, walk_dir: &Path, full: bool) -> Result<PathBuf> {
     let scale = if full { source.full_frames_scale } else { source.frames_scale };
-    let stamp =
-        format!("builtin = {name:?}\nwidth = {}\nheight = {}\nframes_scale = {scale}\n", source.width, source.height);
+    let stamp = format!(
+        "builtin = {name:?}\nwidth = {}\nheight = {}\nframes_scale = {scale}\nprobes = true\n",
+        source.width, source.height
+    );
     let walk_dir = walk_dir.to_owned();
     let stamp_path = walk_dir.with_extension("stamp.toml");
     if walk_dir.join("walk.toml").is_file() {
@@ -420,14 +429,19 @@ fn render_walk(source: &WalkSource, name: &str, walk_dir: &Path, full: bool) -> 
 /// Runs what is not yet done, `options.jobs` at a time, and returns every run in plan
 /// order. A failing run does not stop the others; the first failure is returned after
 /// all have finished, and every finished run stays on disk.
-fn execute(walks: &[Walk], planned: Vec<PlannedRun>, options: &AblationOptions) -> Result<Vec<FinishedRun>> {
+fn execute(
+    walks: &[Walk],
+    planned: Vec<PlannedRun>,
+    options: &AblationOptions,
+    look_at: &[PathBuf],
+) -> Result<Vec<FinishedRun>> {
     let slots: Vec<Mutex<Option<Result<FinishedRun>>>> = planned.iter().map(|_| Mutex::new(None)).collect();
     let mut pending = Vec::new();
     for (i, plan) in planned.iter().enumerate() {
         if planned[..i].iter().any(|earlier| earlier.dir == plan.dir) {
             continue; // the same run as an earlier one; filled in below
         }
-        match finished_before(plan) {
+        match finished_before(plan, look_at) {
             Some(report) => {
                 *lock(&slots[i]) = Some(Ok(FinishedRun { plan: plan.clone(), report, reused: true }));
             }
@@ -445,7 +459,7 @@ fn execute(walks: &[Walk], planned: Vec<PlannedRun>, options: &AblationOptions) 
             scope.spawn(|| {
                 while let Some(&i) = pending.get(next.fetch_add(1, Ordering::SeqCst)) {
                     let plan = &planned[i];
-                    let outcome = run_one(&walks[plan.walk], plan).map(|report| FinishedRun {
+                    let outcome = run_one(&walks[plan.walk], plan, look_at).map(|report| FinishedRun {
                         plan: plan.clone(),
                         report,
                         reused: false,
@@ -490,17 +504,19 @@ fn lock<T>(mutex: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     mutex.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
-/// The report of a run done before with the same config, if any.
-fn finished_before(plan: &PlannedRun) -> Option<RunReport> {
+/// The report of a run done before with the same config and as many pictures looked at,
+/// if any.
+fn finished_before(plan: &PlannedRun, look_at: &[PathBuf]) -> Option<RunReport> {
     let config = std::fs::read_to_string(plan.dir.join("config.toml")).ok()?;
     if config != plan.config_text {
         return None;
     }
     let metrics = std::fs::read_to_string(plan.dir.join("metrics.json")).ok()?;
-    serde_json::from_str(&metrics).ok()
+    let report: RunReport = serde_json::from_str(&metrics).ok()?;
+    (report.look_at.len() == look_at.len()).then_some(report)
 }
 
-fn run_one(walk: &Walk, plan: &PlannedRun) -> Result<RunReport> {
+fn run_one(walk: &Walk, plan: &PlannedRun, look_at: &[PathBuf]) -> Result<RunReport> {
     // A half-finished run from an interrupted ablation leaves no metrics.json; start clean.
     let metrics = plan.dir.join("metrics.json");
     if metrics.exists() {
@@ -509,5 +525,5 @@ fn run_one(walk: &Walk, plan: &PlannedRun) -> Result<RunReport> {
     let origin = format!("{} ({}, seed {})", plan.variant, plan.point, plan.seed);
     let config = PipelineConfig::from_toml(&plan.config_text, &origin)?;
     write_config_copy(&plan.dir, &plan.config_text)?;
-    run(&config, walk, &RunOptions { out: plan.dir.clone(), quiet: true, checkpoint_every: None, resume: false })
+    run(&config, walk, &RunOptions { look_at: look_at.to_vec(), ..RunOptions::quiet(plan.dir.clone()) })
 }

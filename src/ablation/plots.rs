@@ -1,6 +1,6 @@
 //! The ablation's figures as PNG: IoU and clusters against a swept key (the paper's
-//! Fig. 6), each scene's IoU after each stage, the accuracy matrices as heat maps, and
-//! a grid of overlays. Text uses the Ubuntu font shipped in `epaint_default_fonts`, so
+//! Fig. 6), each scene's IoU after each stage, the accuracy matrices as heat maps, the
+//! reliability diagram of each variant's prediction, and a grid of overlays. Text uses the Ubuntu font shipped in `epaint_default_fonts`, so
 //! no system font is needed.
 
 use std::path::Path;
@@ -59,7 +59,8 @@ fn palette(i: usize) -> RGBColor {
     COLOURS[i % COLOURS.len()]
 }
 
-/// Every figure, into `out/plots/` and `out/overlays.png`.
+/// Every figure, into `out/plots/`, `out/overlays.png` (test frames), `out/probes.png`
+/// (probe frames) and `out/look-at.png` (the pictures looked at).
 pub fn write_all(out: &Path, summary: &Summary, runs: &[FinishedRun]) -> Result<()> {
     let plots = out.join("plots");
     std::fs::create_dir_all(&plots).map_err(|e| Error::io(&plots, e))?;
@@ -76,7 +77,95 @@ pub fn write_all(out: &Path, summary: &Summary, runs: &[FinishedRun]) -> Result<
             matrix_plot(&plots.join(format!("matrix-{}.png", super::file_part(&row.variant))), row)?;
         }
     }
-    overlay_grid(&out.join("overlays.png"), summary, runs)
+    reliability_plot(&plots.join("reliability.png"), runs)?;
+    let test = Tiles {
+        folder: "overlays",
+        probes: false,
+        caption: "image | ground truth | prediction | confidence, per scene",
+    };
+    overlay_grid(&out.join("overlays.png"), summary, runs, &test)?;
+    let probes = Tiles {
+        probes: true,
+        caption: "never seen: image | ground truth | prediction | confidence, per scene",
+        ..test
+    };
+    overlay_grid(&out.join("probes.png"), summary, runs, &probes)?;
+    let look_at = Tiles { folder: "look-at", probes: false, caption: "image | prediction | confidence, per picture" };
+    overlay_grid(&out.join("look-at.png"), summary, runs, &look_at)
+}
+
+/// Which overlays of a run a grid shows: those in `folder`, probe frames' (`probe_`) or
+/// the others.
+#[derive(Clone, Copy)]
+struct Tiles {
+    folder: &'static str,
+    probes: bool,
+    caption: &'static str,
+}
+
+/// One reliability bin pooled over runs: Σ pixels, Σ score, Σ traversable.
+type BinSums = (u64, f64, f64);
+
+/// Share of traversable pixels against the mean predicted score, per score bin, pooled
+/// over each variant's base runs (every seed and walk): on the diagonal, a score of 0.7
+/// means traversable 70 % of the time. Runs written before the metrics had bins add nothing.
+fn reliability_plot(path: &Path, runs: &[FinishedRun]) -> Result<()> {
+    let mut variants: Vec<(&str, Vec<BinSums>)> = Vec::new();
+    for run in runs.iter().filter(|r| r.plan.point == "base") {
+        let bins = &run.report.overall.reliability;
+        if bins.is_empty() {
+            continue;
+        }
+        let at = match variants.iter().position(|(v, _)| *v == run.plan.variant) {
+            Some(at) => at,
+            None => {
+                variants.push((&run.plan.variant, vec![(0, 0.0, 0.0); bins.len()]));
+                variants.len() - 1
+            }
+        };
+        for (sum, bin) in variants[at].1.iter_mut().zip(bins) {
+            let n = bin.pixels as f64;
+            sum.0 += bin.pixels;
+            sum.1 += bin.mean_score.unwrap_or(0.0) * n;
+            sum.2 += bin.traversable_share.unwrap_or(0.0) * n;
+        }
+    }
+    if variants.is_empty() {
+        return Ok(());
+    }
+    draw(path, 560, 520, |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption("reliability of the prediction (test pixels)", (FONT, 18))
+            .margin(14)
+            .x_label_area_size(40)
+            .y_label_area_size(48)
+            .build_cartesian_2d(0.0f64..1.0, 0.0f64..1.0)?;
+        chart
+            .configure_mesh()
+            .x_desc("predicted traversability (bin mean)")
+            .y_desc("share traversable")
+            .label_style((FONT, 13))
+            .draw()?;
+        chart.draw_series(LineSeries::new([(0.0, 0.0), (1.0, 1.0)], BLACK.mix(0.4).stroke_width(1)))?;
+        for (i, (variant, sums)) in variants.iter().enumerate() {
+            let colour = palette(i);
+            let points: Vec<(f64, f64)> =
+                sums.iter().filter(|s| s.0 > 0).map(|s| (s.1 / s.0 as f64, s.2 / s.0 as f64)).collect();
+            chart
+                .draw_series(LineSeries::new(points.iter().copied(), colour.stroke_width(2)))?
+                .label(*variant)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
+            chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, colour.filled())))?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font((FONT, 13))
+            .draw()?;
+        Ok(())
+    })
 }
 
 /// IoU (mean ± std over seeds) and the number of clusters against the swept value.
@@ -236,24 +325,30 @@ fn heat(value: f64) -> RGBColor {
     RGBColor(light(r), light(g), 150)
 }
 
-/// One row per variant (first seed, base point): the first overlay of each scene, at
-/// half size, labelled with the variant.
-fn overlay_grid(path: &Path, summary: &Summary, runs: &[FinishedRun]) -> Result<()> {
+/// One row per variant (first seed, base point): the first overlay of each scene (each
+/// picture, for `look-at`), at half size, labelled with the variant.
+fn overlay_grid(path: &Path, summary: &Summary, runs: &[FinishedRun], which: &Tiles) -> Result<()> {
     let seed = summary.seeds.first().copied();
     let mut rows: Vec<(String, Vec<RgbImage>)> = Vec::new();
     for run in runs.iter().filter(|r| r.plan.point == "base" && Some(r.plan.seed) == seed) {
-        let dir = run.plan.dir.join("overlays");
+        let dir = run.plan.dir.join(which.folder);
         let Ok(entries) = std::fs::read_dir(&dir) else {
             continue;
         };
         let mut files: Vec<_> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
         files.sort();
-        // One per scene: overlay names are `<scene>_<frame>.png`.
+        // One per scene: overlay names are `<scene>_<frame>.png` (`probe_<scene>_<frame>.png`).
         let mut seen: Vec<String> = Vec::new();
         let mut tiles = Vec::new();
         for file in files {
             let name = file.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-            let scene = name.rsplit_once('_').map_or(name.clone(), |(s, _)| s.to_owned());
+            if name.starts_with("probe_") != which.probes {
+                continue;
+            }
+            let scene = match which.folder {
+                "look-at" => name.clone(),
+                _ => name.rsplit_once('_').map_or(name.clone(), |(s, _)| s.to_owned()),
+            };
             if seen.contains(&scene) {
                 continue;
             }
@@ -288,7 +383,7 @@ fn overlay_grid(path: &Path, summary: &Summary, runs: &[FinishedRun]) -> Result<
         let root = BitMapBackend::with_buffer(&mut buffer, (width, height)).into_drawing_area();
         let label = |root: &Area| -> DrawResult {
             for (r, (variant, _)) in rows.iter().enumerate() {
-                let text = format!("{variant}: image | ground truth | prediction, per scene");
+                let text = format!("{variant}: {}", which.caption);
                 root.draw(&Text::new(text, (6, (r as u32 * row_height + 4) as i32), (FONT, 16).into_font()))?;
             }
             Ok(())

@@ -7,6 +7,8 @@ use imost_core::init::rng_for;
 use rand::Rng;
 use statrs::distribution::{ContinuousCDF, Normal, StudentsT};
 
+use super::summary::MeanStd;
+
 /// A mean and its two-sided 95 % confidence interval (Student's t over `n` values).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Interval {
@@ -19,17 +21,12 @@ pub struct Interval {
 impl Interval {
     /// The interval of `values`' mean; for one value, the interval is the value.
     pub fn of(values: &[f64]) -> Option<Self> {
-        let n = values.len();
-        if n == 0 {
-            return None;
-        }
-        let mean = values.iter().sum::<f64>() / n as f64;
+        let MeanStd { mean, std, n } = MeanStd::of(values)?;
         if n == 1 {
             return Some(Self { mean, low: mean, high: mean, n });
         }
-        let sd = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
         let t = StudentsT::new(0.0, 1.0, (n - 1) as f64).map_or(1.96, |d| d.inverse_cdf(0.975));
-        let half = t * sd / (n as f64).sqrt();
+        let half = t * std / (n as f64).sqrt();
         Some(Self { mean, low: mean - half, high: mean + half, n })
     }
 }

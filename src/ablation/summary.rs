@@ -6,6 +6,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
+use imost_core::metrics::{BinaryMetrics, Confusion};
 use imost_core::walk::Walk;
 use imost_core::{Error, Result};
 
@@ -23,13 +24,66 @@ pub struct Metric {
 }
 
 /// The report's columns, in order.
-pub const METRICS: [Metric; 15] = [
+pub const METRICS: [Metric; 26] = [
     Metric { name: "auroc", header: "AUROC↑", decimals: 4, value: |r| r.overall.auroc },
     Metric { name: "beta", header: "β↓", decimals: 4, value: |r| r.overall.beta },
     Metric { name: "f1", header: "F1↑", decimals: 4, value: |r| r.overall.f1 },
     Metric { name: "precision", header: "Precision↑", decimals: 4, value: |r| r.overall.precision },
     Metric { name: "recall", header: "Recall↑", decimals: 4, value: |r| r.overall.recall },
     Metric { name: "iou", header: "IoU↑", decimals: 4, value: |r| r.overall.iou },
+    Metric {
+        name: "recall_not_traversable",
+        header: "recall ¬trav↑",
+        decimals: 4,
+        value: |r| r.overall.recall_not_traversable,
+    },
+    Metric {
+        name: "iou_not_traversable", header: "IoU ¬trav↑", decimals: 4, value: |r| r.overall.iou_not_traversable
+    },
+    Metric { name: "miou", header: "mIoU↑", decimals: 4, value: |r| r.overall.miou },
+    Metric { name: "ece", header: "ECE↓", decimals: 4, value: |r| r.overall.ece },
+    Metric {
+        name: "gated_iou",
+        header: "gated IoU↑",
+        decimals: 4,
+        value: |r| r.confidence.as_ref().and_then(|c| c.gated.as_ref()).and_then(|g| g.iou),
+    },
+    Metric {
+        name: "gated_ece",
+        header: "gated ECE↓",
+        decimals: 4,
+        value: |r| r.confidence.as_ref().and_then(|c| c.gated.as_ref()).and_then(|g| g.ece),
+    },
+    Metric {
+        name: "never_seen_traversable",
+        header: "never-seen→trav↓",
+        decimals: 4,
+        value: |r| r.unknown.as_ref().and_then(|u| u.reported().all),
+    },
+    Metric {
+        name: "never_seen_in_visited",
+        header: "… in visited scenes↓",
+        decimals: 4,
+        value: |r| r.unknown.as_ref().and_then(|u| u.reported().visited_scenes),
+    },
+    Metric {
+        name: "never_seen_in_unvisited",
+        header: "… in the unvisited scene↓",
+        decimals: 4,
+        value: |r| r.unknown.as_ref().and_then(|u| u.reported().unvisited_scenes),
+    },
+    Metric {
+        name: "probe_iou",
+        header: "probe IoU↑",
+        decimals: 4,
+        value: |r| r.unknown.as_ref().and_then(|u| u.reported_metrics().iou),
+    },
+    Metric {
+        name: "gated_never_seen_traversable",
+        header: "gated never-seen→trav↓",
+        decimals: 4,
+        value: |r| r.unknown.as_ref().and_then(|u| u.gated.as_ref()).and_then(|g| g.all),
+    },
     Metric {
         name: "average_final_iou",
         header: "avg final IoU↑",
@@ -90,8 +144,58 @@ impl MeanStd {
 /// A value per scene, by scene name.
 pub type SceneValues = Vec<(String, Option<f64>)>;
 
-/// The metrics reported over walks and compared pair by pair.
-pub const OVER_WALKS: [&str; 4] = ["average_final_iou", "forgetting_iou", "iou", "annotation_iou"];
+/// The metrics reported over walks and compared pair by pair: `miou` and `auroc` are
+/// the selection rule's (a default moves on a real `miou` gain without a real AUROC
+/// loss), the rest the paper's and the confidence issue's.
+pub const OVER_WALKS: [&str; 7] =
+    ["average_final_iou", "miou", "auroc", "forgetting_iou", "iou", "annotation_iou", "never_seen_traversable"];
+
+/// The ceiling the report measures every variant against, when the ablation runs it.
+pub const ORACLE_LABELS: &str = "oracle-labels";
+
+/// The selection rule every report states in its header.
+pub const SELECTION_RULE: &str = "A default moves only when its `miou` gain on the validation family is real \
+     by the paired test below and its AUROC does not fall by a real margin; the traversable \
+     class's IoU alone rewards calling everything traversable (see the floors).";
+
+/// What the two constant maps score on one walk's test frames: the floors every variant
+/// must clear (the same for every run on the walk, since they depend on the labels only).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct WalkFloors {
+    pub walk: String,
+    /// Every pixel called traversable.
+    pub everything_traversable: Floor,
+    /// No pixel called traversable.
+    pub nothing_traversable: Floor,
+}
+
+/// One constant map's figures on a walk.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Floor {
+    /// Traversable IoU over all test pixels.
+    pub iou: Option<f64>,
+    /// Mean over scenes of the traversable IoU (the average final IoU's floor).
+    pub average_final_iou: Option<f64>,
+    /// Mean IoU of both classes over all test pixels.
+    pub miou: Option<f64>,
+}
+
+impl WalkFloors {
+    /// The floors on the walk of `report`, from its test pixel counts.
+    pub fn of(report: &RunReport) -> Self {
+        let floor = |map: fn(u64, u64) -> Confusion| {
+            let overall = map(report.overall.positives, report.overall.negatives);
+            let scenes: Vec<f64> =
+                report.per_scene.iter().filter_map(|s| map(s.metrics.positives, s.metrics.negatives).iou()).collect();
+            Floor { iou: overall.iou(), average_final_iou: MeanStd::of(&scenes).map(|m| m.mean), miou: overall.miou() }
+        };
+        Self {
+            walk: report.walk.clone(),
+            everything_traversable: floor(Confusion::everything_traversable),
+            nothing_traversable: floor(Confusion::nothing_traversable),
+        }
+    }
+}
 
 /// One variant at one sweep point, over its seeds (and walks).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -158,6 +262,12 @@ pub struct Summary {
     /// counts summed, so a scene that two walks share counts once per pixel).
     #[serde(default)]
     pub annotation_by_scene: Vec<(String, SceneValues)>,
+    /// Per base variant, the final traversable IoU per scene type, mean over its runs.
+    #[serde(default)]
+    pub final_iou_by_scene: Vec<(String, SceneValues)>,
+    /// The same for the final mIoU of both classes.
+    #[serde(default)]
+    pub final_miou_by_scene: Vec<(String, SceneValues)>,
     /// The variant the others are compared with.
     #[serde(default)]
     pub reference: Option<String>,
@@ -165,6 +275,9 @@ pub struct Summary {
     /// over the runs they share (same walk and seed).
     #[serde(default)]
     pub paired: Vec<PairedComparison>,
+    /// Per walk, what calling everything and nothing traversable scores there.
+    #[serde(default)]
+    pub floors: Vec<WalkFloors>,
 }
 
 impl Summary {
@@ -254,6 +367,13 @@ impl Summary {
             .or_else(|| runs.iter().find(|r| r.plan.point == "base").map(|r| r.plan.variant.clone()));
         let paired = reference.as_deref().map_or_else(Vec::new, |reference| paired_comparisons(runs, reference));
         let annotation_by_scene = annotation_by_scene(runs);
+        let final_iou_by_scene = final_by_scene(runs, |m| m.iou);
+        let final_miou_by_scene = final_by_scene(runs, |m| m.miou);
+        let floors = walk_names
+            .iter()
+            .enumerate()
+            .filter_map(|(w, _)| runs.iter().find(|r| r.plan.walk == w).map(|r| WalkFloors::of(&r.report)))
+            .collect();
         let first = &walks[0];
         Self {
             ablation: config.name.clone(),
@@ -267,8 +387,11 @@ impl Summary {
             jobs: options.jobs,
             rows,
             annotation_by_scene,
+            final_iou_by_scene,
+            final_miou_by_scene,
             reference,
             paired,
+            floors,
         }
     }
 
@@ -313,6 +436,11 @@ impl Summary {
              Frames per second are of the whole online loop, with {} run(s) at once.\n",
             self.walk, self.width, self.height, self.train_frames, self.test_frames, self.seeds, self.jobs
         );
+        let _ = writeln!(
+            out,
+            "`mIoU` is the mean of both classes' IoU (traversable and not) at 0.5; `IoU` and the \
+             average final IoU are the paper's, of the traversable class only. {SELECTION_RULE}\n"
+        );
         if self.walks.len() > 1 {
             let _ = writeln!(
                 out,
@@ -324,6 +452,7 @@ impl Summary {
         }
         let _ = writeln!(out, "## Variants\n");
         self.table(&mut out, self.base_rows().collect(), |r| r.variant.clone());
+        self.floors_markdown(&mut out);
         if self.walks.len() > 1 {
             self.over_walks_markdown(&mut out);
         }
@@ -361,44 +490,103 @@ impl Summary {
         }
         let _ = writeln!(
             out,
-            "Plots: `plots/matrix-<variant>.png` (the matrices), `plots/iou-over-time.png` (each scene's IoU after each stage, per variant). Overlays: `overlays.png` (image, ground truth, prediction on test frames of each scene, one row per variant, seed {}).\n",
+            "Plots: `plots/matrix-<variant>.png` (the matrices), `plots/iou-over-time.png` (each scene's IoU after each stage, per variant), `plots/reliability.png` (share traversable against the predicted score, per variant; ECE in the table). Overlays: `overlays.png` (image, ground truth, prediction on test frames of each scene, one row per variant, seed {}), `probes.png` (the same on probe frames, of things no train frame showed) and `look-at.png` (the pictures looked at, when the file names some). The never-seen columns are the share of probe pixels whose material no train frame showed, and that are not traversable, called traversable (score ≥ 0.5; lower is better).\n",
             self.seeds.first().copied().unwrap_or_default()
         );
-        let mut scenes: Vec<&str> = Vec::new();
-        for (_, by_scene) in &self.annotation_by_scene {
-            for (scene, _) in by_scene {
-                if !scenes.contains(&scene.as_str()) {
-                    scenes.push(scene);
-                }
-            }
-        }
-        if !scenes.is_empty() {
-            let _ = writeln!(
-                out,
-                "## Annotation IoU per scene (the annotator's train masks against ground truth, pooled over runs)\n"
+        scene_table(
+            &mut out,
+            "## Annotation IoU per scene (the annotator's train masks against ground truth, pooled over runs)",
+            &self.annotation_by_scene,
+            None,
+        );
+        scene_table(
+            &mut out,
+            "## Final IoU per scene type (traversable class, mean over the runs that have the scene)",
+            &self.final_iou_by_scene,
+            None,
+        );
+        scene_table(
+            &mut out,
+            "## Final mIoU per scene type (both classes, mean over the runs that have the scene)",
+            &self.final_miou_by_scene,
+            None,
+        );
+        if let Some((_, oracle)) = self.final_miou_by_scene.iter().find(|(v, _)| v == ORACLE_LABELS) {
+            scene_table(
+                &mut out,
+                &format!(
+                    "## Gap to `{ORACLE_LABELS}` per scene type (final mIoU, variant − ceiling; the \
+                     annotation's cost where the variant shares the ceiling's learner and memory)"
+                ),
+                &self.final_miou_by_scene,
+                Some(oracle),
             );
-            let _ = writeln!(out, "| variant | {} |", scenes.join(" | "));
-            let _ = writeln!(out, "|---|{}", "---|".repeat(scenes.len()));
-            for (variant, by_scene) in &self.annotation_by_scene {
-                let cells: Vec<String> = scenes
-                    .iter()
-                    .map(|s| {
-                        by_scene
-                            .iter()
-                            .find(|(n, _)| n == s)
-                            .and_then(|(_, v)| *v)
-                            .map_or("–".to_owned(), |v| format!("{v:.3}"))
-                    })
-                    .collect();
-                let _ = writeln!(out, "| {variant} | {} |", cells.join(" | "));
-            }
-            let _ = writeln!(out);
         }
+        self.ceilings_markdown(&mut out);
         let _ = writeln!(out, "## Orderings\n");
         for line in self.orderings() {
             let _ = writeln!(out, "- {line}");
         }
         out
+    }
+
+    /// Each variant's share of the `oracle-labels` ceiling, when the ablation runs it.
+    fn ceilings_markdown(&self, out: &mut String) {
+        let Some(oracle) = self.base_rows().find(|r| r.variant == ORACLE_LABELS) else { return };
+        let _ = writeln!(
+            out,
+            "## Share of the ceiling\n\nEach variant's mean over runs divided by `{ORACLE_LABELS}`'s \
+             (the same features, learner and memory as `imost-embedded`, trained on exact masks). \
+             `oracle-joint` keeps every node and trains on the whole walk at once after the stream.\n"
+        );
+        let _ = writeln!(
+            out,
+            "| variant | mIoU | share of ceiling (mIoU) | avg final IoU | share of ceiling (avg final IoU) |"
+        );
+        let _ = writeln!(out, "|---|---|---|---|---|");
+        let mean = |r: &SummaryRow, name: &str| r.metric(name).map(|m| m.mean);
+        for row in self.base_rows() {
+            let cell = |name: &str| {
+                let (v, c) = (mean(row, name), mean(oracle, name));
+                let value = v.map_or("–".to_owned(), |v| format!("{v:.3}"));
+                let share =
+                    v.zip(c).filter(|(_, c)| *c > 0.0).map_or("–".to_owned(), |(v, c)| format!("{:.3}", v / c));
+                format!("{value} | {share}")
+            };
+            let _ = writeln!(out, "| {} | {} | {} |", row.variant, cell("miou"), cell("average_final_iou"));
+        }
+        let _ = writeln!(out);
+    }
+
+    /// The two constant maps on every walk.
+    fn floors_markdown(&self, out: &mut String) {
+        if self.floors.is_empty() {
+            return;
+        }
+        let _ = writeln!(
+            out,
+            "\n## Floors\n\nWhat a map scores on each walk's test frames when it calls every pixel \
+             traversable, or none: a variant that does not clear both on `mIoU` has given up on a class.\n"
+        );
+        let _ = writeln!(
+            out,
+            "| walk | everything: IoU | everything: avg final IoU | everything: mIoU | nothing: IoU | nothing: mIoU |"
+        );
+        let _ = writeln!(out, "|---|---|---|---|---|---|");
+        let f = |v: Option<f64>| v.map_or("–".to_owned(), |v| format!("{v:.4}"));
+        for floors in &self.floors {
+            let (all, none) = (&floors.everything_traversable, &floors.nothing_traversable);
+            let _ = writeln!(
+                out,
+                "| {} | {} | {} | {} | {} | {} |",
+                floors.walk,
+                f(all.iou),
+                f(all.average_final_iou),
+                f(all.miou),
+                f(none.iou),
+                f(none.miou)
+            );
+        }
     }
 
     /// The intervals over walks, each variant's walks, the paired comparisons and the
@@ -460,7 +648,7 @@ impl Summary {
         let _ = writeln!(out);
     }
 
-    /// Issue 17's targets for the reference variant on a walk family, met or not.
+    /// Issues 17's and 29's targets for the reference variant on a walk family, met or not.
     pub fn targets(&self) -> Vec<String> {
         let Some(reference) = self.reference.as_deref() else { return Vec::new() };
         let Some(row) = self.base_rows().find(|r| r.variant == reference) else { return Vec::new() };
@@ -489,8 +677,47 @@ impl Summary {
                 verdict(a.mean >= 0.90)
             ));
         }
-        let versus: Vec<&PairedComparison> =
-            self.paired.iter().filter(|c| c.metric == "average_final_iou" && c.reference == reference).collect();
+        if let Some(auroc) = row.over_walks("auroc") {
+            lines.push(format!(
+                "{reference}: AUROC {:.3} over walks (target ≥ 0.95): {}.",
+                auroc.mean,
+                verdict(auroc.mean >= 0.95)
+            ));
+        }
+        let oracle = self.base_rows().find(|r| r.variant == ORACLE_LABELS).and_then(|r| r.metric("miou"));
+        if let (Some(miou), Some(oracle)) = (row.metric("miou"), oracle) {
+            let share = miou.mean / oracle.mean;
+            lines.push(format!(
+                "{reference}: mIoU {:.3}, {share:.3} of {ORACLE_LABELS}' {:.3} (target ≥ 0.95): {}.",
+                miou.mean,
+                oracle.mean,
+                verdict(share >= 0.95)
+            ));
+        }
+        for rival in ["wvn", "imost-wo-idm"] {
+            let ahead = |metric: &str| {
+                self.paired
+                    .iter()
+                    .find(|c| c.variant == rival && c.reference == reference && c.metric == metric)
+                    .map(|c| c.is_real() && c.mean_difference < 0.0)
+            };
+            if let (Some(miou), Some(average)) = (ahead("miou"), ahead("average_final_iou")) {
+                lines.push(format!(
+                    "{reference} ahead of {rival} by a real margin on mIoU ({}) and on average final IoU ({}): {}.",
+                    if miou { "yes" } else { "no" },
+                    if average { "yes" } else { "no" },
+                    verdict(miou && average)
+                ));
+            }
+        }
+        // The ceilings are not rivals.
+        let versus: Vec<&PairedComparison> = self
+            .paired
+            .iter()
+            .filter(|c| {
+                c.metric == "average_final_iou" && c.reference == reference && !c.variant.starts_with("oracle-")
+            })
+            .collect();
         if !versus.is_empty() {
             let beaten: Vec<&str> =
                 versus.iter().filter(|c| c.is_real() && c.mean_difference < 0.0).map(|c| c.variant.as_str()).collect();
@@ -622,9 +849,10 @@ impl Summary {
     }
 }
 
-/// Per base variant, the annotation IoU of each scene over all its runs.
-fn annotation_by_scene(runs: &[FinishedRun]) -> Vec<(String, SceneValues)> {
-    let mut out: Vec<(String, Vec<crate::report::AnnotationCounts>)> = Vec::new();
+/// Per base variant, `value` of each scene's final metrics, mean over the runs that
+/// have the scene (scenes in first-seen order).
+fn final_by_scene(runs: &[FinishedRun], value: fn(&BinaryMetrics) -> Option<f64>) -> Vec<(String, SceneValues)> {
+    let mut out: Vec<(String, Vec<(String, Vec<f64>)>)> = Vec::new();
     for run in runs.iter().filter(|r| r.plan.point == "base") {
         let at = match out.iter().position(|(v, _)| *v == run.plan.variant) {
             Some(at) => at,
@@ -633,15 +861,79 @@ fn annotation_by_scene(runs: &[FinishedRun]) -> Vec<(String, SceneValues)> {
                 out.len() - 1
             }
         };
+        for scene in &run.report.per_scene {
+            let values = &mut out[at].1;
+            let slot = match values.iter().position(|(s, _)| *s == scene.scene) {
+                Some(slot) => slot,
+                None => {
+                    values.push((scene.scene.clone(), Vec::new()));
+                    values.len() - 1
+                }
+            };
+            values[slot].1.extend(value(&scene.metrics));
+        }
+    }
+    out.into_iter()
+        .map(|(v, scenes)| {
+            (v, scenes.into_iter().map(|(s, values)| (s, MeanStd::of(&values).map(|m| m.mean))).collect())
+        })
+        .collect()
+}
+
+/// A table of one value per variant and scene; with `minus`, each cell less that row's
+/// value of the same scene (a gap to a ceiling).
+fn scene_table(out: &mut String, title: &str, rows: &[(String, SceneValues)], minus: Option<&SceneValues>) {
+    let mut scenes: Vec<&str> = Vec::new();
+    for (_, by_scene) in rows {
+        for (scene, _) in by_scene {
+            if !scenes.contains(&scene.as_str()) {
+                scenes.push(scene);
+            }
+        }
+    }
+    if scenes.is_empty() {
+        return;
+    }
+    let _ = writeln!(out, "{title}\n");
+    let _ = writeln!(out, "| variant | {} |", scenes.join(" | "));
+    let _ = writeln!(out, "|---|{}", "---|".repeat(scenes.len()));
+    let find = |by_scene: &SceneValues, s: &str| by_scene.iter().find(|(n, _)| n == s).and_then(|(_, v)| *v);
+    for (variant, by_scene) in rows {
+        let cells: Vec<String> = scenes
+            .iter()
+            .map(|s| match minus {
+                None => find(by_scene, s).map_or("–".to_owned(), |v| format!("{v:.3}")),
+                Some(ceiling) => {
+                    find(by_scene, s).zip(find(ceiling, s)).map_or("–".to_owned(), |(v, c)| format!("{:+.3}", v - c))
+                }
+            })
+            .collect();
+        let _ = writeln!(out, "| {variant} | {} |", cells.join(" | "));
+    }
+    let _ = writeln!(out);
+}
+
+/// Per base variant and per sweep point of an annotator key (the only points that change
+/// the masks), the annotation IoU of each scene over all its runs.
+fn annotation_by_scene(runs: &[FinishedRun]) -> Vec<(String, SceneValues)> {
+    let mut out: Vec<(String, Vec<crate::report::AnnotationCounts>)> = Vec::new();
+    for run in runs.iter().filter(|r| r.plan.point == "base" || r.plan.point.starts_with("annotator.")) {
+        let label = if run.plan.point == "base" {
+            run.plan.variant.clone()
+        } else {
+            format!("{} {}", run.plan.variant, run.plan.point)
+        };
+        let at = match out.iter().position(|(v, _)| *v == label) {
+            Some(at) => at,
+            None => {
+                out.push((label, Vec::new()));
+                out.len() - 1
+            }
+        };
         for counts in &run.report.annotation_per_scene {
             let pooled = &mut out[at].1;
             match pooled.iter_mut().find(|c| c.scene == counts.scene) {
-                Some(c) => {
-                    c.true_positive += counts.true_positive;
-                    c.false_positive += counts.false_positive;
-                    c.false_negative += counts.false_negative;
-                    c.true_negative += counts.true_negative;
-                }
+                Some(c) => c.counts.merge(&counts.counts),
                 None => pooled.push(counts.clone()),
             }
         }

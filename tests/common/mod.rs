@@ -19,6 +19,19 @@ pub fn tiny_walk(dir: &Path) -> PathBuf {
     walk
 }
 
+/// Renders `test-1` of the walk families at 80×60 with a tenth of its frames, probe
+/// frames included (things no train frame shows, and a scene never visited), into
+/// `dir/<folder>`; without them when `probes` is false.
+pub fn tiny_family_walk(dir: &Path, folder: &str, probes: bool) -> PathBuf {
+    let walk = dir.join(folder);
+    let mut plan = imost::sim::builtin_walk("test-1").expect("the family walk resolves").scaled(80, 60, 0.1);
+    if !probes {
+        plan.probes.clear();
+    }
+    plan.render(&walk, None).expect("the tiny family walk renders");
+    walk
+}
+
 /// A repository file, by its path from the workspace root.
 pub fn repo_file(relative: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(relative)

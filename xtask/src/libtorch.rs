@@ -60,7 +60,7 @@ pub fn setup(cache: Option<PathBuf>) -> anyhow::Result<()> {
 pub fn environment(cache: Option<PathBuf>) -> anyhow::Result<Vec<(&'static str, String)>> {
     let cache = match cache {
         Some(dir) => dir,
-        None => wheels::cache_dir()?,
+        None => imost_core::cache::dir()?,
     };
     let target = cache.join(format!("libtorch-{TORCH_VERSION}-cpu"));
     let marker = target.join(".complete");

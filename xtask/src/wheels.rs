@@ -8,11 +8,6 @@ use std::process::Command;
 use anyhow::{Context as _, bail, ensure};
 use sha2::{Digest, Sha256};
 
-/// The cache: `$IMOST_CACHE`, else `$XDG_CACHE_HOME/imost`, else `~/.cache/imost`.
-pub fn cache_dir() -> anyhow::Result<PathBuf> {
-    Ok(imost_core::cache::dir()?)
-}
-
 /// Prints `export KEY=value` lines for `eval "$(cargo xtask setup-...)"`.
 pub fn print_exports(variables: &[(&str, String)]) {
     for (key, value) in variables {

@@ -852,7 +852,9 @@ impl Summary {
 /// Per base variant, `value` of each scene's final metrics, mean over the runs that
 /// have the scene (scenes in first-seen order).
 fn final_by_scene(runs: &[FinishedRun], value: fn(&BinaryMetrics) -> Option<f64>) -> Vec<(String, SceneValues)> {
-    let mut out: Vec<(String, Vec<(String, Vec<f64>)>)> = Vec::new();
+    // (variant, (scene, values)), in first-seen order.
+    type PerScene = Vec<(String, Vec<f64>)>;
+    let mut out: Vec<(String, PerScene)> = Vec::new();
     for run in runs.iter().filter(|r| r.plan.point == "base") {
         let at = match out.iter().position(|(v, _)| *v == run.plan.variant) {
             Some(at) => at,

@@ -279,8 +279,9 @@ fn below_the_floor(
 
 /// The guard of issue 28: on the demo walk at the demo's size, the embedded default must
 /// see both classes, clearly above the map that calls everything traversable (whose
-/// traversable IoU alone reads 0.70 there). Run against the configs of 9222a8f
-/// (`outside = "unknown"`), it fails: mIoU at the floor, recall 0 elsewhere.
+/// traversable IoU alone reads 0.70 there). Run against the config of 9222a8f
+/// (`outside = "unknown"`), it fails: mIoU 0.515 against a floor of 0.349, recall
+/// 1.000 on the ground and 0.271 elsewhere; today's default: 0.786, 0.978 and 0.731.
 #[test]
 fn the_embedded_default_sees_both_classes_on_the_demo_walk() {
     let dir = tempfile::tempdir().unwrap();

@@ -6,6 +6,7 @@
 
 pub mod ablation;
 pub mod checkpoint;
+pub mod decision;
 pub mod overlay;
 pub mod pipeline;
 pub mod report;

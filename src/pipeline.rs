@@ -29,6 +29,7 @@ use imost_core::{
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::checkpoint::{self, StreamState};
+use crate::decision::SceneDecision;
 use crate::overlay::{write_annotation_overlay, write_overlay};
 use crate::report::{
     AnnotationCounts, ConfidenceReport, LookAtReport, MemoryReport, RunReport, SceneMetrics, SelfCheck, SelfCheckScene,
@@ -79,11 +80,17 @@ pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result
     let test_set = TestSet::load(walk, &components, options.quiet)?;
     let stream = stream(config, walk, &mut components, &test_set, options)?;
     let calibration = calibrate(config, components.memory.as_ref(), components.learner.as_ref())?;
-    let (overall, per_scene, confidence) = evaluate(config, walk, &components, calibration, &test_set, options)?;
-    let unknown = probe(config, walk, &components, calibration, options)?;
-    let look_at = look_at(config, &pictures, &components, calibration, options)?;
-    let self_check =
-        if self_checking(config, &test_set) { Some(self_check(config, walk, &components, calibration)?) } else { None };
+    let decision = decide(config, components.memory.as_ref(), components.learner.as_ref(), calibration)?;
+    let decision = decision.as_ref();
+    let (overall, per_scene, confidence) =
+        evaluate(config, walk, &components, calibration, decision, &test_set, options)?;
+    let unknown = probe(config, walk, &components, calibration, decision, options)?;
+    let look_at = look_at(config, &pictures, &components, calibration, decision, options)?;
+    let self_check = if self_checking(config, &test_set) {
+        Some(self_check(config, walk, &components, calibration, decision)?)
+    } else {
+        None
+    };
     let continual = (config.eval.continual && !test_set.frames.is_empty()).then(|| {
         let mut rows = stream.stage_rows;
         rows.push(per_scene.iter().map(|s| s.metrics.clone()).collect());
@@ -159,6 +166,7 @@ fn self_check(
     walk: &Walk,
     components: &Components,
     calibration: Option<Calibration>,
+    decision: Option<&SceneDecision>,
 ) -> Result<SelfCheck> {
     let gate = calibration.filter(|_| config.confidence.gate).map(|c| Gate::of(c, config));
     let train: Vec<&Frame> = walk.train_frames().collect();
@@ -168,7 +176,7 @@ fn self_check(
     let mut per_scene: Vec<(SelfCheckScene, usize, f64)> = Vec::new(); // (scene, points inside, image share sum)
     for (i, frame) in train.iter().enumerate().filter(|(i, _)| config.eval.is_held_out(*i)) {
         let image = walk.load_image(frame)?;
-        let maps = image_maps(predictor(components), &image, gate)?;
+        let maps = image_maps(predictor(components, decision), &image, gate)?;
         let scores = match maps.confidence {
             Some((_, gated)) => gated,
             None => maps.traversability,
@@ -244,6 +252,8 @@ struct Predictor<'a> {
     learner: &'a dyn Learner,
     refiner: Option<&'a dyn Refiner>,
     gate: Option<Gate>,
+    /// Each image's threshold, when the config's rule is not the fixed 0.5.
+    decision: Option<&'a SceneDecision>,
 }
 
 /// The calibration of the confidence map and its ramp.
@@ -311,7 +321,16 @@ fn maps_of(
         }
         None => None,
     };
-    Ok(Maps { traversability: refine(scores)?, confidence })
+    let traversability = refine(scores)?;
+    let Some(decision) = predictor.decision else {
+        return Ok(Maps { traversability, confidence });
+    };
+    let (confidence, gated) = match confidence {
+        Some((confidence, gated)) => (Some(confidence), Some(gated)),
+        None => (None, None),
+    };
+    let (traversability, gated) = decision.decide(features, traversability, gated)?;
+    Ok(Maps { traversability, confidence: confidence.zip(gated) })
 }
 
 impl<'w> TestSet<'w> {
@@ -421,13 +440,32 @@ fn progress_bar(len: usize, message: &'static str, quiet: bool) -> ProgressBar {
 /// enough that their feature maps stay small beside the memory.
 const PREPARE_AHEAD: usize = 2;
 
-fn predictor(components: &Components) -> Predictor<'_> {
+fn predictor<'a>(components: &'a Components, decision: Option<&'a SceneDecision>) -> Predictor<'a> {
     Predictor {
         extractor: &*components.extractor,
         learner: &*components.learner,
         refiner: components.refiner.as_deref(),
         gate: None,
+        decision,
     }
+}
+
+/// Each image's decision threshold on the memory and learner as they are now (see
+/// [`crate::decision`]); `None` for the fixed 0.5. From a generator of its own.
+fn decide(
+    config: &PipelineConfig,
+    memory: &dyn Memory,
+    learner: &dyn Learner,
+    calibration: Option<Calibration>,
+) -> Result<Option<SceneDecision>> {
+    SceneDecision::calibrate(
+        &config.decision,
+        memory,
+        learner,
+        calibration.map(|c| (c, config.confidence.ramp())),
+        config.confidence.gate && calibration.is_some(),
+        &mut rng_for(config.seed, "decision.calibrate"),
+    )
 }
 
 /// The confidence map's calibration on the memory as it is now (see
@@ -597,12 +635,17 @@ fn stream(
             // The last stage's row is the final evaluation, scored after the stream.
             if continual && stage_end[i] && i + 1 < train.len() {
                 let scoring = Instant::now();
-                let gate = if config.confidence.gate {
-                    calibrate(config, memory.as_ref(), learner.as_ref())?.map(|c| Gate::of(c, config))
-                } else {
-                    None
+                let calibration =
+                    if config.confidence.gate { calibrate(config, memory.as_ref(), learner.as_ref())? } else { None };
+                let gate = calibration.map(|c| Gate::of(c, config));
+                let decision = decide(config, memory.as_ref(), learner.as_ref(), calibration)?;
+                let predictor = Predictor {
+                    extractor: preparer.extractor,
+                    learner: learner.as_ref(),
+                    refiner,
+                    gate,
+                    decision: decision.as_ref(),
                 };
-                let predictor = Predictor { extractor: preparer.extractor, learner: learner.as_ref(), refiner, gate };
                 let row: Vec<BinaryMetrics> =
                     test_set.score(walk, predictor)?.iter().map(MetricsAccumulator::finish).collect();
                 evaluation_seconds += scoring.elapsed().as_secs_f64();
@@ -844,6 +887,7 @@ fn evaluate(
     walk: &Walk,
     components: &Components,
     calibration: Option<Calibration>,
+    decision: Option<&SceneDecision>,
     test_set: &TestSet,
     options: &RunOptions,
 ) -> Result<Evaluation> {
@@ -862,7 +906,7 @@ fn evaluate(
     let bar = progress_bar(test_set.frames.len(), "evaluate", options.quiet);
     for test in &test_set.frames {
         bar.inc(1);
-        let maps = test_set.maps(walk, predictor(components), test, both)?;
+        let maps = test_set.maps(walk, predictor(components, decision), test, both)?;
         let labels = test.truth.labels();
         if let Some((confidence, gated_map)) = &maps.confidence {
             let other = if gating { &maps.traversability } else { gated_map };
@@ -951,6 +995,7 @@ fn probe(
     walk: &Walk,
     components: &Components,
     calibration: Option<Calibration>,
+    decision: Option<&SceneDecision>,
     options: &RunOptions,
 ) -> Result<Option<UnknownReport>> {
     let probes = TestSet::probes(walk, options.quiet)?;
@@ -969,7 +1014,7 @@ fn probe(
     let mut confidence_sum = (0.0f64, 0u64);
     let mut drawn: BTreeMap<&str, usize> = BTreeMap::new();
     for test in &probes.frames {
-        let maps = probes.maps(walk, predictor(components), test, both)?;
+        let maps = probes.maps(walk, predictor(components, decision), test, both)?;
         let labels = test.truth.labels();
         let unvisited = !visited.contains(test.frame.scene.as_str());
         // The never-seen, non-traversable pixels (none without a novel mask).
@@ -1033,6 +1078,7 @@ fn look_at(
     pictures: &[(String, RgbImage)],
     components: &Components,
     calibration: Option<Calibration>,
+    decision: Option<&SceneDecision>,
     options: &RunOptions,
 ) -> Result<Vec<LookAtReport>> {
     if pictures.is_empty() {
@@ -1041,7 +1087,7 @@ fn look_at(
     let folder = options.out.join("look-at");
     fs::create_dir_all(&folder).map_err(|e| Error::io(&folder, e))?;
     let gate = calibration.map(|c| Gate::of(c, config));
-    let predictor = predictor(components);
+    let predictor = predictor(components, decision);
     let mut reports = Vec::new();
     for (name, image) in pictures {
         let maps = image_maps(predictor, image, gate)?;

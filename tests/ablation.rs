@@ -262,9 +262,10 @@ fn every_shipped_ablation_file_plans() {
         let runs = plan(&config, &repo_file("ablations"), dir.path()).unwrap();
         assert!(!runs.is_empty(), "{}", path.display());
     }
-    // The benchmark: 7 variants and 2 ceilings × 2 seeds × 5 test walks, compared with imost-embedded.
+    // The benchmark: 7 variants, 2 ceilings and WVN with Otsu's threshold × 2 seeds × 5 test
+    // walks, compared with imost-embedded.
     let benchmark = AblationConfig::from_file(&repo_file("ablations/benchmark.toml")).unwrap();
     assert_eq!(benchmark.walk_names(), ["test-0", "test-1", "test-2", "test-3", "test-4"]);
-    assert_eq!(plan(&benchmark, &repo_file("ablations"), dir.path()).unwrap().len(), 90);
+    assert_eq!(plan(&benchmark, &repo_file("ablations"), dir.path()).unwrap().len(), 100);
     assert_eq!(benchmark.reference.as_deref(), Some("imost-embedded"));
 }

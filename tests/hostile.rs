@@ -151,7 +151,7 @@ fn every_absurd_config_is_refused_naming_its_key() {
     let base = std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap();
     let knn = std::fs::read_to_string(repo_file("configs/imost-wo-sam.toml")).unwrap();
     let fifo = std::fs::read_to_string(repo_file("configs/imost-wo-idm.toml")).unwrap();
-    let cases: [(&str, String, &str); 12] = [
+    let cases: [(&str, String, &str); 14] = [
         ("λ = 0", base.replace("lambda = 1.0", "lambda = 0.0"), "`memory.lambda`: must be a positive number"),
         ("λ < 0", base.replace("lambda = 1.0", "lambda = -1.0"), "`memory.lambda`"),
         ("IDM capacity 0", base.replace("capacity = 20", "capacity = 0"), "`memory.capacity`: must be at least 1"),
@@ -168,6 +168,16 @@ fn every_absurd_config_is_refused_naming_its_key() {
         ("unknown key", base.replace("capacity = 20", "capacity = 20\ncapactiy = 3"), "unknown field `capactiy`"),
         ("unknown kind", base.replace("kind = \"idm\"", "kind = \"lru\""), "`memory.kind`"),
         ("not TOML", "seed = [".to_owned(), "absurd.toml"),
+        (
+            "unknown threshold rule",
+            base.replace("threshold = \"otsu\"", "threshold = \"median\""),
+            "`decision.threshold`: unknown variant `median`",
+        ),
+        (
+            "threshold bounds reversed",
+            base.replace("threshold = \"otsu\"", "lowest = 0.9\nhighest = 0.1"),
+            "`decision.lowest`",
+        ),
     ];
     for (name, text, expected) in cases {
         let message = match PipelineConfig::from_toml(&text, "absurd.toml").and_then(|c| c.build().map(|_| ())) {

@@ -175,7 +175,9 @@ fn the_confidence_map_knows_the_ground_it_walked_on_and_can_gate_the_prediction(
     assert!(parsed.gate && parsed.start == 4.0, "the shipped IMOST variants gate: {parsed:?}");
     // WVN's ramp (start 0), which gates hard enough to show on a tiny walk.
     let ramp = |gate: bool| format!("[confidence]\ngate = {gate}\nstart = 0.0\n");
-    let text = shipped.replace("[confidence]\ngate = true\nstart = 4.0\n", "");
+    // The fixed 0.5, so that what is compared is the gate alone (each map's own threshold
+    // would move with it).
+    let text = shipped.replace("[confidence]\ngate = true\nstart = 4.0\n", "").replace("threshold = \"otsu\"", "");
     let run_as = |extra: &str, name: &str| {
         let config = PipelineConfig::from_toml(&format!("{text}\n{extra}"), name).unwrap();
         run(&config, &walk, &RunOptions::quiet(dir.path().join(name))).unwrap().without_timing()
@@ -204,6 +206,30 @@ fn the_confidence_map_knows_the_ground_it_walked_on_and_can_gate_the_prediction(
     assert_eq!(err.key, "confidence.k", "{err}");
 }
 
+/// The decision threshold (issue 29): a rule other than the fixed 0.5 moves each test
+/// image's decision, and nothing the learner or the memory sees.
+#[test]
+fn a_threshold_that_follows_the_scene_changes_the_decision_and_nothing_learnt() {
+    let dir = tempfile::tempdir().unwrap();
+    let walk = Walk::open(&tiny_walk(dir.path())).unwrap();
+    let shipped = std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap();
+    let parsed = PipelineConfig::from_toml(&shipped, "imost-embedded.toml").unwrap().decision;
+    assert_eq!(parsed.threshold, imost::core::decision::ThresholdRule::Otsu, "the shipped default: {parsed:?}");
+    let run_as = |rule: &str| {
+        let text = shipped.replace("threshold = \"otsu\"", &format!("threshold = \"{rule}\""));
+        let config = PipelineConfig::from_toml(&text, rule).unwrap();
+        let report = run(&config, &walk, &RunOptions::quiet(dir.path().join(rule))).unwrap().without_timing();
+        (report, std::fs::read(dir.path().join(rule).join("learner.safetensors")).unwrap())
+    };
+    let (fixed, fixed_weights) = run_as("fixed");
+    for rule in ["otsu", "nearest_nodes"] {
+        let (decided, weights) = run_as(rule);
+        assert_eq!(weights, fixed_weights, "{rule}: the decision is not part of training");
+        assert_eq!((&decided.stream, &decided.memory), (&fixed.stream, &fixed.memory), "{rule}");
+        assert_ne!(decided.overall.iou, fixed.overall.iou, "{rule}: the decision moved");
+    }
+}
+
 /// The probe frames (issue 18): scored apart, they change nothing of the ordinary test
 /// metrics; the report counts never-seen, non-traversable pixels in visited scenes and in
 /// the unvisited one, and the gated map, whose scores are never higher, calls no more of
@@ -214,11 +240,11 @@ fn probe_frames_score_what_no_train_frame_showed_and_leave_the_test_metrics_alon
     let with = Walk::open(&tiny_family_walk(dir.path(), "with", true)).unwrap();
     let without = Walk::open(&tiny_family_walk(dir.path(), "without", false)).unwrap();
     assert!(with.probe_frames().count() > 0 && without.probe_frames().count() == 0);
-    let config = PipelineConfig::from_toml(
-        &std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap(),
-        "imost-embedded.toml",
-    )
-    .unwrap();
+    // The fixed 0.5: with a threshold per map the gated one may call more pixels
+    // traversable than the plain one (compared below).
+    let shipped = std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap();
+    let config =
+        PipelineConfig::from_toml(&shipped.replace("threshold = \"otsu\"", ""), "imost-embedded.toml").unwrap();
     let probed = run(&config, &with, &RunOptions::quiet(dir.path().join("probed"))).unwrap().without_timing();
     let plain = run(&config, &without, &RunOptions::quiet(dir.path().join("plain"))).unwrap().without_timing();
     assert_eq!(probed.overall, plain.overall);
@@ -506,4 +532,94 @@ fn config_errors_name_the_key() {
     assert!(error(&|t| t.replace("d_max_m = 3.0", "d_max_m = 0.0")).contains("`online.d_max_m`"));
     assert!(error(&|t| t.replace("seed = 0", "sede = 0")).contains("unknown field `sede`"));
     assert!(error(&|t| t.replace("[memory]", "[memory")).contains("x.toml"));
+}
+
+/// `nearest_nodes` (issue 29): each image takes the threshold its nearest memory nodes'
+/// own labels give, so two scenes on different score scales are both split right.
+mod scene_decision {
+    use std::path::Path;
+
+    use imost::core::decision::{DecisionConfig, ThresholdRule};
+    use imost::core::metrics::DECISION_THRESHOLD;
+    use imost::core::{
+        FeatureMap, ImageNode, Label, Learner, Mask, Memory, NodeStats, PixelSamples, Pose, Result, ScoreMap,
+        TrainReport,
+    };
+    use imost::decision::SceneDecision;
+    use imost::memories::Fifo;
+    use rand::RngCore;
+
+    /// Scores a pixel by its first channel; the second says which scene it is in.
+    struct FirstChannel;
+
+    impl Learner for FirstChannel {
+        fn train_step(&mut self, _: &[&ImageNode], _: &mut dyn RngCore) -> Result<TrainReport> {
+            Ok(TrainReport { loss: 0.0, terms: vec![], node_losses: vec![] })
+        }
+        fn predict(&self, f: &FeatureMap) -> Result<ScoreMap> {
+            ScoreMap::new(f.width(), f.height(), f.channel(0).to_vec())
+        }
+        fn reconstruction_error(&self, f: &FeatureMap) -> Result<ScoreMap> {
+            ScoreMap::new(f.width(), f.height(), vec![0.0; f.pixel_count()])
+        }
+        fn save(&self, _: &Path) -> Result<()> {
+            Ok(())
+        }
+        fn load(&mut self, _: &Path) -> Result<()> {
+            Ok(())
+        }
+    }
+
+    /// Four pixels of a scene at `marker`: two traversable at `ground`, two not at `other`.
+    fn scene(ground: f32, other: f32, marker: f32) -> (FeatureMap, Mask) {
+        let features = FeatureMap::new(2, 1, 4, vec![ground, ground, other, other, marker, marker, marker, marker]);
+        let labels = vec![Label::Traversable, Label::Traversable, Label::NotTraversable, Label::NotTraversable];
+        (features.unwrap(), Mask::new(4, 1, labels).unwrap())
+    }
+
+    fn node(id: u64, (features, mask): &(FeatureMap, Mask)) -> ImageNode {
+        let mut rows = Vec::new();
+        for pixel in 0..features.pixel_count() {
+            rows.extend([features.channel(0)[pixel], features.channel(1)[pixel]]);
+        }
+        ImageNode {
+            id,
+            scene: String::new(),
+            world_from_base: Pose::identity(),
+            travel_m: 0.0,
+            stats: NodeStats::of_traversable(features, mask).unwrap(),
+            samples: PixelSamples::new(2, rows, mask.labels().to_vec()).unwrap(),
+        }
+    }
+
+    #[test]
+    fn each_scene_gets_the_threshold_its_own_labels_give() {
+        // A dim scene (ground 0.3, the rest 0.1) and a bright one (ground 0.9, the rest
+        // 0.6): 0.5 fails both, one threshold per scene serves each.
+        let (dim, bright) = (scene(0.3, 0.1, 0.0), scene(0.9, 0.6, 10.0));
+        let mut memory = Fifo::new(8);
+        for id in 0..4 {
+            memory.insert(node(id, if id % 2 == 0 { &dim } else { &bright }));
+        }
+        let config = DecisionConfig {
+            threshold: ThresholdRule::NearestNodes,
+            neighbours: 2,
+            lowest: 0.05,
+            highest: 0.95,
+            ..DecisionConfig::default()
+        };
+        let mut rng = imost::core::init::rng_for(0, "test");
+        let decision =
+            SceneDecision::calibrate(&config, &memory, &FirstChannel, None, false, &mut rng).unwrap().unwrap();
+        for (features, mask) in [&dim, &bright] {
+            let plain = FirstChannel.predict(features).unwrap();
+            let (decided, gated) = decision.decide(features, plain, None).unwrap();
+            assert!(gated.is_none());
+            let called: Vec<bool> = decided.values().iter().map(|&v| v >= DECISION_THRESHOLD).collect();
+            let truth: Vec<bool> = mask.labels().iter().map(|&l| l == Label::Traversable).collect();
+            assert_eq!(called, truth, "scores {:?}", decided.values());
+        }
+        let fixed = DecisionConfig::default();
+        assert!(SceneDecision::calibrate(&fixed, &memory, &FirstChannel, None, false, &mut rng).unwrap().is_none());
+    }
 }

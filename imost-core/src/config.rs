@@ -247,6 +247,9 @@ pub struct PipelineConfig {
     /// The confidence map from the reconstruction error, and whether it gates the prediction.
     #[serde(default)]
     pub confidence: crate::confidence::ConfidenceConfig,
+    /// How each image's decision threshold is chosen (default: the paper's fixed 0.5).
+    #[serde(default)]
+    pub decision: crate::decision::DecisionConfig,
     /// Where it was read from, for errors found when building (not a key).
     #[serde(skip)]
     pub origin: Option<String>,
@@ -282,6 +285,7 @@ impl PipelineConfig {
         })?;
         config.online.validate().map_err(|e| e.in_table("online").from_origin(origin))?;
         config.confidence.validate().map_err(|e| e.in_table("confidence").from_origin(origin))?;
+        config.decision.validate().map_err(|e| e.in_table("decision").from_origin(origin))?;
         config.origin = Some(origin.to_owned());
         Ok(config)
     }

@@ -8,6 +8,7 @@ pub mod annotator;
 pub mod cache;
 pub mod confidence;
 pub mod config;
+pub mod decision;
 pub mod error;
 pub mod extractor;
 pub mod features;

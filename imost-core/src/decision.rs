@@ -1,0 +1,223 @@
+//! The decision threshold: the paper's fixed 0.5, or one that follows the scene (issue 29).
+//!
+//! Within a scene the learner ranks pixels well (AUROC 0.97 on scenes where the IoU at
+//! 0.5 is 0.67), but the score's scale moves from scene to scene, and the confidence gate
+//! moves it further, so no single threshold serves a whole walk. The rules here choose a
+//! threshold per image from what the run itself has (its memory's labels, or the image's
+//! own scores), never from test masks, and then recentre the map so that threshold sits
+//! at [`DECISION_THRESHOLD`]: every metric, overlay and caller reads the decision at 0.5
+//! as before, and the ranking within the image is unchanged.
+
+use crate::error::{ConfigError, require_at_least};
+use crate::mask::ScoreMap;
+use crate::metrics::DECISION_THRESHOLD;
+
+/// How the threshold of each image is chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ThresholdRule {
+    /// 0.5 on every image, the paper's.
+    #[default]
+    Fixed,
+    /// The threshold that best separates the labelled pixels of the memory nodes whose
+    /// scene statistics V (eq. 2's divergence) are nearest the image's: the run's own
+    /// labels, on the scene it is looking at.
+    NearestNodes,
+    /// Otsu's split of the image's own scores: no labels at all.
+    Otsu,
+    /// The mean of the two above (either alone where the other has no answer): the
+    /// image's own split, pulled towards where the run's labels put it.
+    OtsuAndNodes,
+}
+
+/// The `[decision]` table of a variant.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DecisionConfig {
+    /// Default `fixed`.
+    pub threshold: ThresholdRule,
+    /// Memory nodes whose labelled pixels choose an image's threshold (`nearest_nodes`).
+    /// Default 8, a batch's worth.
+    pub neighbours: usize,
+    /// Memory nodes drawn (with the memory's own sampling, from a generator of its own)
+    /// to choose among (`nearest_nodes`). Default 64.
+    pub calibration_nodes: usize,
+    /// The lowest and highest threshold a rule may choose, so that one image with one
+    /// class in sight is not split in two. Default 0.2 and 0.8.
+    pub lowest: f64,
+    pub highest: f64,
+}
+
+impl Default for DecisionConfig {
+    fn default() -> Self {
+        Self { threshold: ThresholdRule::Fixed, neighbours: 8, calibration_nodes: 64, lowest: 0.2, highest: 0.8 }
+    }
+}
+
+impl DecisionConfig {
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        require_at_least("neighbours", self.neighbours, 1)?;
+        require_at_least("calibration_nodes", self.calibration_nodes, 1)?;
+        for (key, value) in [("lowest", self.lowest), ("highest", self.highest)] {
+            if !(value.is_finite() && value > 0.0 && value < 1.0) {
+                return Err(ConfigError::invalid(key, format!("must lie strictly between 0 and 1, found {value}")));
+            }
+        }
+        if self.lowest > self.highest {
+            return Err(ConfigError::invalid(
+                "lowest",
+                format!("must not exceed highest ({}), found {}", self.highest, self.lowest),
+            ));
+        }
+        Ok(())
+    }
+
+    /// `threshold` held within [`lowest`, `highest`].
+    pub fn bounded(&self, threshold: f32) -> f32 {
+        threshold.clamp(self.lowest as f32, self.highest as f32)
+    }
+}
+
+/// The threshold that maximises the mean IoU of both classes over `pairs` of (score,
+/// traversable), with a pixel called traversable when its score is at least the
+/// threshold; the middle of the best cuts when several tie. `None` unless both classes
+/// are present.
+pub fn best_split(pairs: &mut [(f32, bool)]) -> Option<f32> {
+    let positives = pairs.iter().filter(|(_, t)| *t).count();
+    let negatives = pairs.len() - positives;
+    if positives == 0 || negatives == 0 || pairs.iter().any(|(s, _)| !s.is_finite()) {
+        return None;
+    }
+    pairs.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let (p, n) = (positives as f64, negatives as f64);
+    // Cut after the first `i` pixels (the highest scores): they are called traversable.
+    let miou = |tp: f64, fp: f64| {
+        let fn_ = p - tp;
+        let tn = n - fp;
+        0.5 * (tp / (p + fp) + tn / (n + fn_))
+    };
+    let mut cuts: Vec<(f64, f32)> = Vec::new(); // (mIoU, threshold)
+    let (mut tp, mut fp) = (0.0, 0.0);
+    for i in 0..pairs.len() {
+        if pairs[i].1 {
+            tp += 1.0
+        } else {
+            fp += 1.0
+        }
+        let next = pairs.get(i + 1).map(|(s, _)| *s);
+        match next {
+            Some(s) if s == pairs[i].0 => continue, // no cut inside a run of equal scores
+            Some(s) => cuts.push((miou(tp, fp), 0.5 * (pairs[i].0 + s))),
+            None => {}
+        }
+    }
+    // Calling nothing traversable is a cut too (above the highest score).
+    cuts.push((miou(0.0, 0.0), pairs[0].0 + f32::EPSILON));
+    let best = cuts.iter().map(|(m, _)| *m).fold(f64::NEG_INFINITY, f64::max);
+    let mut tied: Vec<f32> = cuts.iter().filter(|(m, _)| *m >= best - 1e-12).map(|(_, t)| *t).collect();
+    tied.sort_by(f32::total_cmp);
+    Some(tied[tied.len() / 2])
+}
+
+/// Otsu's threshold of `values` in [0, 1]: the split of a 256-bin histogram with the
+/// largest between-class variance. `None` when every value falls in one bin.
+pub fn otsu(values: &[f32]) -> Option<f32> {
+    const BINS: usize = 256;
+    let mut histogram = [0u64; BINS];
+    for &v in values.iter().filter(|v| v.is_finite()) {
+        histogram[((v.clamp(0.0, 1.0) * BINS as f32) as usize).min(BINS - 1)] += 1;
+    }
+    let total: u64 = histogram.iter().sum();
+    if histogram.iter().filter(|&&c| c > 0).count() < 2 {
+        return None;
+    }
+    let centre = |bin: usize| (bin as f64 + 0.5) / BINS as f64;
+    let sum_all: f64 = histogram.iter().enumerate().map(|(b, &c)| c as f64 * centre(b)).sum();
+    let (mut below, mut sum_below) = (0.0f64, 0.0f64);
+    let (mut best, mut best_bin) = (-1.0f64, 0usize);
+    for (bin, &count) in histogram.iter().enumerate().take(BINS - 1) {
+        below += count as f64;
+        sum_below += count as f64 * centre(bin);
+        let above = total as f64 - below;
+        if below == 0.0 || above == 0.0 {
+            continue;
+        }
+        let between = below * above * (sum_below / below - (sum_all - sum_below) / above).powi(2);
+        if between > best {
+            (best, best_bin) = (between, bin);
+        }
+    }
+    Some((best_bin + 1) as f32 / BINS as f32)
+}
+
+/// The mean of the thresholds that have an answer; `None` when none has.
+pub fn mean_of(thresholds: &[Option<f32>]) -> Option<f32> {
+    let known: Vec<f32> = thresholds.iter().flatten().copied().collect();
+    (!known.is_empty()).then(|| known.iter().sum::<f32>() / known.len() as f32)
+}
+
+/// `map` with `threshold` moved to [`DECISION_THRESHOLD`] by two linear pieces, so a pixel
+/// at or above the threshold is called traversable and the order of scores is kept.
+pub fn recentre(map: &ScoreMap, threshold: f32) -> crate::Result<ScoreMap> {
+    let t = threshold.clamp(1e-6, 1.0 - 1e-6);
+    let half = DECISION_THRESHOLD;
+    let values = map
+        .values()
+        .iter()
+        .map(|&v| if v < t { half * v / t } else { half + (1.0 - half) * (v - t) / (1.0 - t) })
+        .map(|v| v.clamp(0.0, 1.0))
+        .collect();
+    ScoreMap::new(map.width(), map.height(), values)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_best_split_separates_what_can_be_separated() {
+        let mut pairs = vec![(0.9, true), (0.8, true), (0.35, true), (0.3, false), (0.1, false), (0.05, false)];
+        let t = best_split(&mut pairs).unwrap();
+        assert!(t > 0.3 && t <= 0.35, "between the lowest positive and the highest negative: {t}");
+        // Overlapping classes: the cut that the mean IoU of both prefers, not the 0.5.
+        let mut shifted = vec![(0.45, true), (0.42, true), (0.40, true), (0.38, false), (0.2, false), (0.1, false)];
+        let t = best_split(&mut shifted).unwrap();
+        assert!(t > 0.38 && t <= 0.40, "{t}");
+        assert_eq!(best_split(&mut [(0.2, true), (0.7, true)]), None, "one class only");
+        assert_eq!(best_split(&mut [(f32::NAN, true), (0.7, false)]), None);
+    }
+
+    #[test]
+    fn otsu_finds_the_valley_of_two_modes() {
+        let values: Vec<f32> = (0..100).map(|i| if i % 2 == 0 { 0.1 } else { 0.6 }).collect();
+        let t = otsu(&values).unwrap();
+        assert!(t > 0.1 && t <= 0.6, "{t}");
+        assert_eq!(otsu(&[0.3; 10]), None);
+        assert_eq!(mean_of(&[Some(0.2), None, Some(0.4)]), Some((0.2f32 + 0.4) / 2.0));
+        assert_eq!(mean_of(&[None, None]), None);
+    }
+
+    #[test]
+    fn recentring_moves_the_threshold_to_one_half_and_keeps_the_order() {
+        let map = ScoreMap::new(4, 1, vec![0.1, 0.3, 0.35, 0.9]).unwrap();
+        let moved = recentre(&map, 0.3).unwrap();
+        let v = moved.values();
+        assert!((v[1] - 0.5).abs() < 1e-6);
+        assert!(v[0] < 0.5 && v[2] > 0.5);
+        assert!(v.windows(2).all(|w| w[0] < w[1]));
+        assert!((v[3] - (0.5 + 0.5 * 0.6 / 0.7)).abs() < 1e-6);
+        assert_eq!(recentre(&map, 0.5).unwrap().values(), map.values());
+    }
+
+    #[test]
+    fn bounds_are_checked_and_applied() {
+        let config = DecisionConfig::default();
+        assert!(config.validate().is_ok());
+        assert_eq!(config.bounded(0.05), 0.2);
+        assert_eq!(config.bounded(0.95), 0.8);
+        let bad = DecisionConfig { lowest: 0.9, highest: 0.8, ..DecisionConfig::default() };
+        assert!(bad.validate().unwrap_err().to_string().contains("lowest"));
+        let bad = DecisionConfig { highest: 1.0, ..DecisionConfig::default() };
+        assert!(bad.validate().unwrap_err().to_string().contains("highest"));
+    }
+}

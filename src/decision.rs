@@ -1,0 +1,182 @@
+//! Each image's decision threshold, chosen from what the run itself has (issue 29; the
+//! rules and the recentring are in [`imost_core::decision`]).
+//!
+//! `nearest_nodes` scores the labelled pixels of memory nodes with the learner as it is
+//! now, once per evaluation; an image then takes the threshold that best separates the
+//! pixels of the nodes whose scene statistics V are nearest its own, by the divergence
+//! IDM clusters with (paper eq. 2). The image's V is taken, like a node's, over the pixels
+//! it calls traversable at 0.5 (its highest-scoring twentieth when it calls none).
+
+use imost_core::confidence::{Calibration, Ramp};
+use imost_core::decision::{DecisionConfig, ThresholdRule, best_split, mean_of, otsu, recentre};
+use imost_core::metrics::DECISION_THRESHOLD;
+use imost_core::{FeatureMap, Label, Learner, Mask, Memory, NodeStats, Result, ScoreMap};
+use imost_memories::divergence::{Gaussian, Reduction, symmetric_kl};
+use rand::RngCore;
+
+/// σ floor of the scene statistics, IDM's default.
+const SIGMA_FLOOR: f64 = 1e-3;
+
+/// The share of an image's pixels, highest scores first, that stands for its ground when
+/// it calls no pixel traversable.
+const FALLBACK_SHARE: f64 = 0.05;
+
+/// A rule other than `fixed`, ready to choose each image's threshold.
+#[derive(Debug)]
+pub struct SceneDecision {
+    config: DecisionConfig,
+    /// Whether the gated map is the reported one (its pixels give an image's V).
+    gating: bool,
+    references: Vec<Reference>,
+}
+
+/// One memory node as `nearest_nodes` reads it.
+#[derive(Debug)]
+struct Reference {
+    scene: Gaussian,
+    /// (score, traversable) of the node's labelled pixels, in the plain map.
+    plain: Vec<(f32, bool)>,
+    /// The same in the gated map, when there is a gate.
+    gated: Option<Vec<(f32, bool)>>,
+}
+
+impl SceneDecision {
+    /// The decision for `config` on the memory and learner as they are now; `None` for
+    /// the fixed 0.5. `gate` is the confidence calibration the maps are gated with.
+    pub fn calibrate(
+        config: &DecisionConfig,
+        memory: &dyn Memory,
+        learner: &dyn Learner,
+        gate: Option<(Calibration, Ramp)>,
+        gating: bool,
+        rng: &mut dyn RngCore,
+    ) -> Result<Option<Self>> {
+        let references = match config.threshold {
+            ThresholdRule::Fixed => return Ok(None),
+            ThresholdRule::Otsu => Vec::new(),
+            ThresholdRule::NearestNodes | ThresholdRule::OtsuAndNodes => {
+                references(config, memory, learner, gate, rng)?
+            }
+        };
+        Ok(Some(Self { config: config.clone(), gating, references }))
+    }
+
+    /// The plain and (if any) gated maps of one image, each recentred on its threshold.
+    pub fn decide(
+        &self,
+        features: &FeatureMap,
+        plain: ScoreMap,
+        gated: Option<ScoreMap>,
+    ) -> Result<(ScoreMap, Option<ScoreMap>)> {
+        let thresholds = match self.config.threshold {
+            ThresholdRule::Fixed => return Ok((plain, gated)),
+            ThresholdRule::Otsu => (otsu(plain.values()), gated.as_ref().and_then(|g| otsu(g.values()))),
+            ThresholdRule::NearestNodes => self.node_thresholds(features, &plain, gated.as_ref())?,
+            ThresholdRule::OtsuAndNodes => {
+                let (plain_nodes, gated_nodes) = self.node_thresholds(features, &plain, gated.as_ref())?;
+                let gated_otsu = gated.as_ref().and_then(|g| otsu(g.values()));
+                (mean_of(&[otsu(plain.values()), plain_nodes]), mean_of(&[gated_otsu, gated_nodes]))
+            }
+        };
+        let apply = |map: ScoreMap, threshold: Option<f32>| match threshold {
+            Some(t) => recentre(&map, self.config.bounded(t)),
+            None => Ok(map),
+        };
+        let gated = match gated {
+            Some(map) => Some(apply(map, thresholds.1)?),
+            None => None,
+        };
+        Ok((apply(plain, thresholds.0)?, gated))
+    }
+
+    /// The thresholds of the plain and gated maps that best split the labelled pixels of
+    /// the nodes nearest the image's scene.
+    fn node_thresholds(
+        &self,
+        features: &FeatureMap,
+        plain: &ScoreMap,
+        gated: Option<&ScoreMap>,
+    ) -> Result<(Option<f32>, Option<f32>)> {
+        let reported = if self.gating { gated.unwrap_or(plain) } else { plain };
+        let nearest = self.nearest(features, reported)?;
+        let mut plain_pairs: Vec<(f32, bool)> = nearest.iter().flat_map(|r| r.plain.iter().copied()).collect();
+        let mut gated_pairs: Vec<(f32, bool)> =
+            nearest.iter().filter_map(|r| r.gated.as_ref()).flatten().copied().collect();
+        Ok((best_split(&mut plain_pairs), best_split(&mut gated_pairs)))
+    }
+
+    /// The `neighbours` references nearest the scene of an image with `features` and
+    /// `reported` scores.
+    fn nearest(&self, features: &FeatureMap, reported: &ScoreMap) -> Result<Vec<&Reference>> {
+        let values = reported.values();
+        let mut called = values.iter().filter(|&&v| v >= DECISION_THRESHOLD).count();
+        let cut = if called > 0 {
+            DECISION_THRESHOLD
+        } else {
+            let mut sorted = values.to_vec();
+            sorted.sort_by(|a, b| b.total_cmp(a));
+            called = ((values.len() as f64 * FALLBACK_SHARE).ceil() as usize).clamp(1, values.len().max(1));
+            sorted.get(called - 1).copied().unwrap_or(DECISION_THRESHOLD)
+        };
+        let labels =
+            values.iter().map(|&v| if v >= cut { Label::Traversable } else { Label::NotTraversable }).collect();
+        let mask = Mask::new(reported.width(), reported.height(), labels)?;
+        let scene = Gaussian::of(&NodeStats::of_traversable(features, &mask)?, SIGMA_FLOOR);
+        let mut by_distance: Vec<(f64, &Reference)> =
+            self.references.iter().map(|r| (symmetric_kl(&scene, &r.scene, Reduction::Mean), r)).collect();
+        by_distance.sort_by(|a, b| a.0.total_cmp(&b.0));
+        Ok(by_distance.into_iter().take(self.config.neighbours).map(|(_, r)| r).collect())
+    }
+}
+
+/// The distinct nodes of `calibration_nodes` draws, each with its labelled pixels scored.
+fn references(
+    config: &DecisionConfig,
+    memory: &dyn Memory,
+    learner: &dyn Learner,
+    gate: Option<(Calibration, Ramp)>,
+    rng: &mut dyn RngCore,
+) -> Result<Vec<Reference>> {
+    let mut drawn = memory.sample(config.calibration_nodes, rng);
+    drawn.sort_by_key(|node| node.id);
+    drawn.dedup_by_key(|node| node.id);
+    let mut references = Vec::with_capacity(drawn.len());
+    for node in drawn.into_iter().filter(|n| n.stats.pixel_count > 0) {
+        let samples = &node.samples;
+        let channels = samples.channels();
+        let kept: Vec<(usize, bool)> = samples
+            .labels()
+            .iter()
+            .enumerate()
+            .filter(|(_, l)| **l != Label::Unknown)
+            .map(|(i, l)| (i, *l == Label::Traversable))
+            .collect();
+        if kept.is_empty() {
+            continue;
+        }
+        // One channel-major 1 × n map of the labelled pixels.
+        let mut data = vec![0.0f32; kept.len() * channels];
+        for (pixel, &(i, _)) in kept.iter().enumerate() {
+            for c in 0..channels {
+                data[c * kept.len() + pixel] = samples.features()[i * channels + c];
+            }
+        }
+        let map = FeatureMap::new(channels, 1, kept.len(), data)?;
+        let scores = learner.predict(&map)?;
+        let pairs = |values: &[f32]| values.iter().zip(&kept).map(|(&s, &(_, t))| (s, t)).collect::<Vec<_>>();
+        let gated = match gate {
+            Some((calibration, ramp)) => {
+                let confidence = calibration.confidence_map(&learner.reconstruction_error(&map)?, ramp)?;
+                let values: Vec<f32> = scores.values().iter().zip(confidence.values()).map(|(p, c)| p * c).collect();
+                Some(pairs(&values))
+            }
+            None => None,
+        };
+        references.push(Reference {
+            scene: Gaussian::of(&node.stats, SIGMA_FLOOR),
+            plain: pairs(scores.values()),
+            gated,
+        });
+    }
+    Ok(references)
+}

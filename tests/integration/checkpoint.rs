@@ -5,13 +5,11 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
-
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{repo_file, tiny_walk};
+use crate::common::{repo_file, tiny_walk};
 use imost::report::RunReport;
 use rand::{Rng, SeedableRng};
 
@@ -141,7 +139,7 @@ fn corrupt_and_mismatched_checkpoints_are_refused_and_kept() {
     for file in ["walk.toml", "frames.csv"] {
         std::fs::copy(walk.join(file), other_walk.join(file)).unwrap();
     }
-    common::edit_line(&other_walk.join("frames.csv"), 2, |l| l.replacen(",train,", ",test,", 1));
+    crate::common::edit_line(&other_walk.join("frames.csv"), 2, |l| l.replacen(",train,", ",test,", 1));
     std::os::unix::fs::symlink(walk.join("images"), other_walk.join("images")).unwrap();
     std::os::unix::fs::symlink(walk.join("masks"), other_walk.join("masks")).unwrap();
     assert!(refused(&config, &other_walk).contains("written for another walk"));

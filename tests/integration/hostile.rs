@@ -4,11 +4,9 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
-
 use std::path::Path;
 
-use common::{edit_line, repo_file, tiny_walk};
+use crate::common::{edit_line, repo_file, tiny_walk};
 use imost::core::config::PipelineConfig;
 use imost::core::walk::Walk;
 use imost::pipeline::{RunOptions, run};

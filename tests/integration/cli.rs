@@ -2,12 +2,10 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
-
 use std::path::Path;
 use std::process::{Command, Output};
 
-use common::{edit_line, repo_file, tiny_walk};
+use crate::common::{edit_line, repo_file, tiny_walk};
 
 fn imost(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_imost")).args(args).output().expect("the binary runs")

@@ -2,13 +2,11 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
-
 use imost::core::config::{Family, PipelineConfig, kinds, plugins};
 use imost::core::walk::Walk;
 use imost::pipeline::{RunOptions, run};
 
-use common::{repo_file, tiny_family_walk, tiny_walk};
+use crate::common::{repo_file, tiny_family_walk, tiny_walk};
 
 fn load(relative: &str) -> PipelineConfig {
     PipelineConfig::from_file(&repo_file(relative)).expect("shipped configs parse")

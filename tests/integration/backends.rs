@@ -4,16 +4,14 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
-
 use imost::core::config::PipelineConfig;
 use imost::core::walk::Walk;
 use imost::pipeline::{RunOptions, run};
 
 /// configs/imost-footprint.toml (IDM + VAE) with `backend` replaced.
 fn config_on(backend: &str, learner: &str) -> PipelineConfig {
-    let path =
-        common::repo_file(if learner == "imost_vae" { "configs/imost-footprint.toml" } else { "configs/wvn.toml" });
+    let config = if learner == "imost_vae" { "configs/imost-footprint.toml" } else { "configs/wvn.toml" };
+    let path = crate::common::repo_file(config);
     let text =
         std::fs::read_to_string(&path).unwrap().replace("backend = \"native\"", &format!("backend = \"{backend}\""));
     assert!(text.contains(&format!("backend = \"{backend}\"")), "the shipped config names its backend");
@@ -26,7 +24,7 @@ fn build_error(backend: &str) -> Option<String> {
 
 #[test]
 fn an_unknown_backend_is_a_parse_error_naming_the_key() {
-    let path = common::repo_file("configs/wvn.toml");
+    let path = crate::common::repo_file("configs/wvn.toml");
     let text = std::fs::read_to_string(&path).unwrap().replace("backend = \"native\"", "backend = \"cuda\"");
     let message = PipelineConfig::from_toml(&text, "wvn.toml").unwrap_err().to_string();
     assert!(message.contains("learner.backend") && message.contains("candle"), "{message}");
@@ -52,7 +50,7 @@ fn backends_outside_this_build_name_their_feature() {
 #[test]
 fn every_linked_backend_runs_the_pipeline_like_candle() {
     let dir = tempfile::tempdir().unwrap();
-    let walk = Walk::open(&common::tiny_walk(dir.path())).unwrap();
+    let walk = Walk::open(&crate::common::tiny_walk(dir.path())).unwrap();
     for learner in ["wvn_mlp", "imost_vae"] {
         let reference =
             run(&config_on("candle", learner), &walk, &RunOptions::quiet(dir.path().join(format!("candle-{learner}"))))
@@ -93,8 +91,8 @@ fn every_linked_backend_runs_the_pipeline_like_candle() {
 /// without it, the FastSAM config is refused naming the feature.
 #[test]
 fn fastsam_runs_the_pipeline_where_the_ort_runtime_is_linked() {
-    let path = common::repo_file("configs/imost.toml");
-    let fixture = common::repo_file("backends/ort/tests/fixtures/fastsam_tiny.onnx");
+    let path = crate::common::repo_file("configs/imost.toml");
+    let fixture = crate::common::repo_file("backends/ort/tests/fixtures/fastsam_tiny.onnx");
     let text = std::fs::read_to_string(&path)
         .unwrap()
         .replace("\"models/FastSAM-x.onnx\"", &format!("{:?}", fixture.display().to_string()))
@@ -106,7 +104,7 @@ fn fastsam_runs_the_pipeline_where_the_ort_runtime_is_linked() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let walk = Walk::open(&common::tiny_walk(dir.path())).unwrap();
+    let walk = Walk::open(&crate::common::tiny_walk(dir.path())).unwrap();
     let report = run(&config, &walk, &RunOptions::quiet(dir.path().join("fastsam"))).unwrap();
     assert!(report.stream.learner_steps > 0, "FastSAM's masks fed the learner");
     assert!(report.overall.auroc.is_some());

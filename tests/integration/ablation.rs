@@ -3,14 +3,12 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
-
 use std::path::{Path, PathBuf};
 
 use imost::ablation::{AblationConfig, AblationOptions, ablate, plan};
 use imost::report::RunReport;
 
-use common::repo_file;
+use crate::common::repo_file;
 
 /// A small walk (2 train frames and 2 test frames per scene at 64×48), a fast variant
 /// (FIFO + WVN's MLP on footprint labels) and an ablation over it with two seeds and a

@@ -109,14 +109,13 @@ impl SceneDecision {
     /// `reported` scores.
     fn nearest(&self, features: &FeatureMap, reported: &ScoreMap) -> Result<Vec<&Reference>> {
         let values = reported.values();
-        let mut called = values.iter().filter(|&&v| v >= DECISION_THRESHOLD).count();
-        let cut = if called > 0 {
+        let cut = if values.iter().any(|&v| v >= DECISION_THRESHOLD) || values.is_empty() {
             DECISION_THRESHOLD
         } else {
-            let mut sorted = values.to_vec();
-            sorted.sort_by(|a, b| b.total_cmp(a));
-            called = ((values.len() as f64 * FALLBACK_SHARE).ceil() as usize).clamp(1, values.len().max(1));
-            sorted.get(called - 1).copied().unwrap_or(DECISION_THRESHOLD)
+            // The lowest score of the highest-scoring share: a selection, not a sort.
+            let top = ((values.len() as f64 * FALLBACK_SHARE).ceil() as usize).clamp(1, values.len());
+            let mut scores = values.to_vec();
+            *scores.select_nth_unstable_by(top - 1, |a, b| b.total_cmp(a)).1
         };
         let labels =
             values.iter().map(|&v| if v >= cut { Label::Traversable } else { Label::NotTraversable }).collect();
@@ -154,14 +153,8 @@ fn references(
         if kept.is_empty() {
             continue;
         }
-        // One channel-major 1 × n map of the labelled pixels.
-        let mut data = vec![0.0f32; kept.len() * channels];
-        for (pixel, &(i, _)) in kept.iter().enumerate() {
-            for c in 0..channels {
-                data[c * kept.len() + pixel] = samples.features()[i * channels + c];
-            }
-        }
-        let map = FeatureMap::new(channels, 1, kept.len(), data)?;
+        let rows = kept.iter().map(|&(i, _)| &samples.features()[i * channels..(i + 1) * channels]);
+        let map = FeatureMap::from_pixel_rows(channels, rows)?;
         let scores = learner.predict(&map)?;
         let pairs = |values: &[f32]| values.iter().zip(&kept).map(|(&s, &(_, t))| (s, t)).collect::<Vec<_>>();
         let gated = match gate {

@@ -117,7 +117,7 @@ pub fn calibrate(
     let Some(channels) = batch.first().map(|n| n.samples.channels()) else {
         return Ok(None);
     };
-    // Pixel-major rows of the traversable samples, then one channel-major 1 × n map.
+    // The traversable samples' rows, as one 1 × n map.
     let mut rows: Vec<&[f32]> = Vec::new();
     for node in &batch {
         let samples = &node.samples;
@@ -134,13 +134,7 @@ pub fn calibrate(
     if rows.is_empty() {
         return Ok(None);
     }
-    let mut data = vec![0.0f32; rows.len() * channels];
-    for (pixel, row) in rows.iter().enumerate() {
-        for (c, &v) in row.iter().enumerate() {
-            data[c * rows.len() + pixel] = v;
-        }
-    }
-    let map = FeatureMap::new(channels, 1, rows.len(), data)?;
+    let map = FeatureMap::from_pixel_rows(channels, rows.into_iter())?;
     let errors = learner.reconstruction_error(&map)?;
     Ok(Calibration::of(errors.values()))
 }

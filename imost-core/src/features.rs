@@ -85,6 +85,23 @@ impl FeatureMap {
         out
     }
 
+    /// A 1 × n map of `rows`, each one pixel's `channels` features (the inverse of
+    /// [`to_pixel_major`](Self::to_pixel_major) for a row of pixels): how stored pixel
+    /// samples are fed to a learner.
+    pub fn from_pixel_rows<'a>(channels: usize, rows: impl ExactSizeIterator<Item = &'a [f32]>) -> Result<Self> {
+        let n = rows.len();
+        let mut data = vec![0.0f32; n * channels];
+        for (pixel, row) in rows.enumerate() {
+            if row.len() != channels {
+                return Err(crate::Error::shape("pixel row", channels, row.len()));
+            }
+            for (c, &v) in row.iter().enumerate() {
+                data[c * n + pixel] = v;
+            }
+        }
+        Self::new(channels, 1, n, data)
+    }
+
     /// Fails when the map is not at `image`'s resolution (annotators that read both).
     pub fn check_size_of(&self, image: &image::RgbImage) -> Result<()> {
         let (w, h) = (image.width() as usize, image.height() as usize);

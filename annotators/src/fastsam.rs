@@ -124,7 +124,10 @@ impl FastSamConfig {
     }
 }
 
-#[typetag::serde(name = "fastsam")]
+#[imost_core::plugin(
+    "fastsam",
+    "FastSAM (a YOLOv8-seg ONNX model you supply) + FastSAM's point prompt: the paper's SSA module"
+)]
 impl AnnotatorConfig for FastSamConfig {
     fn build(&self, _: &BuildContext) -> std::result::Result<Box<dyn Annotator>, ConfigError> {
         self.validate()?;
@@ -132,12 +135,6 @@ impl AnnotatorConfig for FastSamConfig {
         Ok(Box::new(FastSam::new(self.clone(), runner).map_err(|e| ConfigError::invalid("model", e.to_string()))?))
     }
 }
-
-imost_core::register_plugin!(
-    Annotator,
-    "fastsam",
-    "FastSAM (a YOLOv8-seg ONNX model you supply) + FastSAM's point prompt: the paper's SSA module"
-);
 
 /// Where the image sits inside the letterboxed input.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -78,7 +78,10 @@ impl FelzenszwalbPromptConfig {
     }
 }
 
-#[typetag::serde(name = "felzenszwalb_prompt")]
+#[imost_core::plugin(
+    "felzenszwalb_prompt",
+    "embedded point-prompt segmenter: multi-scale Felzenszwalb segments + FastSAM's point-prompt logic"
+)]
 impl AnnotatorConfig for FelzenszwalbPromptConfig {
     fn build(&self, _: &BuildContext) -> std::result::Result<Box<dyn Annotator>, ConfigError> {
         self.segmentation().validate()?;
@@ -93,12 +96,6 @@ impl AnnotatorConfig for FelzenszwalbPromptConfig {
         Ok(Box::new(FelzenszwalbPrompt { config: self.clone() }))
     }
 }
-
-imost_core::register_plugin!(
-    Annotator,
-    "felzenszwalb_prompt",
-    "embedded point-prompt segmenter: multi-scale Felzenszwalb segments + FastSAM's point-prompt logic"
-);
 
 /// The embedded point-prompt annotator.
 #[derive(Debug, Clone)]

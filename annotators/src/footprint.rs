@@ -9,18 +9,15 @@ use imost_core::{Annotator, ConfigError, FeatureMap, FootprintPrompts, Mask, Res
 #[serde(deny_unknown_fields)]
 pub struct FootprintAnnotatorConfig {}
 
-#[typetag::serde(name = "footprint")]
+#[imost_core::plugin(
+    "footprint",
+    "the projected footprint swath is traversable, everything else unknown (WVN's raw supervision)"
+)]
 impl AnnotatorConfig for FootprintAnnotatorConfig {
     fn build(&self, _: &BuildContext) -> std::result::Result<Box<dyn Annotator>, ConfigError> {
         Ok(Box::new(FootprintAnnotator))
     }
 }
-
-imost_core::register_plugin!(
-    Annotator,
-    "footprint",
-    "the projected footprint swath is traversable, everything else unknown (WVN's raw supervision)"
-);
 
 /// Labels the footprint swath traversable and leaves every other pixel unknown.
 #[derive(Debug, Clone, Copy, Default)]

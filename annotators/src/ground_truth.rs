@@ -11,18 +11,15 @@ use imost_core::{Annotator, ConfigError, Error, FeatureMap, FootprintPrompts, Ma
 #[serde(deny_unknown_fields)]
 pub struct GroundTruthAnnotatorConfig {}
 
-#[typetag::serde(name = "ground_truth")]
+#[imost_core::plugin(
+    "ground_truth",
+    "a ceiling: each train frame's exact mask from the walk (simulated walks carry them); errors on a frame without one"
+)]
 impl AnnotatorConfig for GroundTruthAnnotatorConfig {
     fn build(&self, _: &BuildContext) -> std::result::Result<Box<dyn Annotator>, ConfigError> {
         Ok(Box::new(GroundTruthAnnotator))
     }
 }
-
-imost_core::register_plugin!(
-    Annotator,
-    "ground_truth",
-    "a ceiling: each train frame's exact mask from the walk (simulated walks carry them); errors on a frame without one"
-);
 
 /// Returns the frame's ground-truth mask as its annotation.
 #[derive(Debug, Clone, Copy, Default)]

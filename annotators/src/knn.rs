@@ -38,7 +38,10 @@ impl Default for KnnConfig {
     }
 }
 
-#[typetag::serde(name = "knn")]
+#[imost_core::plugin(
+    "knn",
+    "per-image cosine k-means on the features (WVN, the paper's w/o SAM): clusters under a footprint"
+)]
 impl AnnotatorConfig for KnnConfig {
     fn build(&self, context: &BuildContext) -> std::result::Result<Box<dyn Annotator>, ConfigError> {
         imost_core::error::require_at_least("clusters", self.clusters, 1)?;
@@ -47,12 +50,6 @@ impl AnnotatorConfig for KnnConfig {
         Ok(Box::new(Knn { config: self.clone(), seed: context.seed }))
     }
 }
-
-imost_core::register_plugin!(
-    Annotator,
-    "knn",
-    "per-image cosine k-means on the features (WVN, the paper's w/o SAM): clusters under a footprint"
-);
 
 /// The KNN annotator.
 #[derive(Debug, Clone)]

@@ -45,19 +45,13 @@ impl SegmentMeanConfig {
     }
 }
 
-#[typetag::serde(name = "segment_mean")]
+#[imost_core::plugin("segment_mean", "prediction averaged over Felzenszwalb segments of the image, at a few scales")]
 impl RefinerConfig for SegmentMeanConfig {
     fn build(&self, _: &BuildContext) -> std::result::Result<Box<dyn Refiner>, ConfigError> {
         self.segmentation().validate()?;
         Ok(Box::new(SegmentMean { config: self.clone() }))
     }
 }
-
-imost_core::register_plugin!(
-    Refiner,
-    "segment_mean",
-    "prediction averaged over Felzenszwalb segments of the image, at a few scales"
-);
 
 /// The segment-mean refiner.
 #[derive(Debug, Clone)]

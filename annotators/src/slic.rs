@@ -63,7 +63,10 @@ impl Default for SlicConfig {
     }
 }
 
-#[typetag::serde(name = "slic")]
+#[imost_core::plugin(
+    "slic",
+    "SLIC superpixels (WVN's labeler): a superpixel is traversable when the footprint covers it"
+)]
 impl AnnotatorConfig for SlicConfig {
     fn build(&self, _: &BuildContext) -> std::result::Result<Box<dyn Annotator>, ConfigError> {
         imost_core::error::require_at_least("segments", self.segments, 1)?;
@@ -82,12 +85,6 @@ impl AnnotatorConfig for SlicConfig {
         Ok(Box::new(Slic::new(self.clone())))
     }
 }
-
-imost_core::register_plugin!(
-    Annotator,
-    "slic",
-    "SLIC superpixels (WVN's labeler): a superpixel is traversable when the footprint covers it"
-);
 
 /// One cluster centre: position and Lab colour.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -41,7 +41,10 @@ impl Default for LabTextureConfig {
     }
 }
 
-#[typetag::serde(name = "lab_texture")]
+#[imost_core::plugin(
+    "lab_texture",
+    "embedded CIELAB + oriented gradient energy + local contrast descriptor, no model file"
+)]
 impl ExtractorConfig for LabTextureConfig {
     fn build(&self, _: &BuildContext) -> std::result::Result<Box<dyn FeatureExtractor>, ConfigError> {
         let check =
@@ -68,12 +71,6 @@ impl ExtractorConfig for LabTextureConfig {
         Ok(Box::new(extractor))
     }
 }
-
-imost_core::register_plugin!(
-    Extractor,
-    "lab_texture",
-    "embedded CIELAB + oriented gradient energy + local contrast descriptor, no model file"
-);
 
 /// The embedded colour + texture descriptor.
 #[derive(Debug, Clone)]

@@ -92,7 +92,7 @@ impl OnnxBackboneConfig {
     }
 }
 
-#[typetag::serde(name = "onnx")]
+#[imost_core::plugin("onnx", "a dense backbone you export to ONNX (STEGO, DINO, DINOv2, ...), upsampled to the image")]
 impl ExtractorConfig for OnnxBackboneConfig {
     fn build(&self, _: &BuildContext) -> std::result::Result<Box<dyn FeatureExtractor>, ConfigError> {
         self.validate()?;
@@ -102,12 +102,6 @@ impl ExtractorConfig for OnnxBackboneConfig {
         Ok(Box::new(backbone))
     }
 }
-
-imost_core::register_plugin!(
-    Extractor,
-    "onnx",
-    "a dense backbone you export to ONNX (STEGO, DINO, DINOv2, ...), upsampled to the image"
-);
 
 /// A user-supplied dense backbone.
 #[derive(Debug)]

@@ -1,9 +1,9 @@
 //! The configuration registry: one TOML file names each component by `kind`.
 //!
 //! Each component family has a config trait deserialised by typetag from the `kind`
-//! key of its table; plugin crates implement it with an explicit snake_case name and
-//! also register a [`PluginInfo`] (via [`register_plugin!`](crate::register_plugin)) so
-//! `imost list` can show every plugin with a summary. A test checks the two agree.
+//! key of its table. A plugin crate implements it under one attribute,
+//! [`#[imost_core::plugin(kind, summary)]`](crate::plugin), which gives typetag the kind
+//! and registers a [`PluginInfo`] so `imost list` shows it with its summary.
 
 use std::fmt;
 use std::path::Path;
@@ -108,25 +108,6 @@ pub struct PluginInfo {
 }
 
 inventory::collect!(PluginInfo);
-
-/// Registers a plugin for `imost list`; use it beside the `#[typetag::serde(name = ...)]`
-/// impl with the same name.
-///
-/// ```text
-/// imost_core::register_plugin!(Memory, "fifo", "first in, first out, uniform sampling");
-/// ```
-#[macro_export]
-macro_rules! register_plugin {
-    ($family:ident, $kind:literal, $summary:literal) => {
-        $crate::__private::inventory::submit! {
-            $crate::config::PluginInfo {
-                family: $crate::config::Family::$family,
-                kind: $kind,
-                summary: $summary,
-            }
-        }
-    };
-}
 
 /// Every registered plugin, sorted by family then kind.
 pub fn plugins() -> Vec<&'static PluginInfo> {

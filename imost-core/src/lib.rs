@@ -39,7 +39,15 @@ pub use memory::{ClusterSummary, Memory, MemoryEvent};
 pub use node::{ImageNode, NodeId, NodeStats, PixelSamples};
 pub use refiner::{RefineGuide, Refiner};
 
-/// Re-exports used by the registration macros, so plugin crates need no direct
+/// Registers a plugin's config type under one kind string (typetag and the registry):
+///
+/// ```text
+/// #[imost_core::plugin("fifo", "first in, first out, uniform sampling")]
+/// impl MemoryConfig for FifoConfig { fn build(&self, ctx: &BuildContext) -> … }
+/// ```
+pub use imost_macros::plugin;
+
+/// Re-exports used by [`plugin`]'s expansion, so plugin crates need no direct
 /// `inventory` dependency.
 #[doc(hidden)]
 pub mod __private {

@@ -130,7 +130,10 @@ pub fn draw_eps(rng: &mut dyn RngCore, rows: usize, latent: usize) -> Vec<f32> {
         .collect()
 }
 
-#[typetag::serde(name = "imost_vae")]
+#[imost_core::plugin(
+    "imost_vae",
+    "the paper's VAE + MLP head: reconstruction on traversable pixels, BCE on labelled ones, KL(Z‖enc(dec(Z)))"
+)]
 impl LearnerConfig for ImostVaeConfig {
     fn build(&self, ctx: &BuildContext) -> Result<Box<dyn Learner>, ConfigError> {
         self.validate()?;
@@ -138,12 +141,6 @@ impl LearnerConfig for ImostVaeConfig {
         crate::build(&LearnerSpec::ImostVae(self.clone()), ctx.feature_channels, ctx.seed)
     }
 }
-
-imost_core::register_plugin!(
-    Learner,
-    "imost_vae",
-    "the paper's VAE + MLP head: reconstruction on traversable pixels, BCE on labelled ones, KL(Z‖enc(dec(Z)))"
-);
 
 #[cfg(test)]
 mod tests {

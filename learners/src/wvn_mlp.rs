@@ -70,7 +70,10 @@ impl WvnMlpConfig {
     }
 }
 
-#[typetag::serde(name = "wvn_mlp")]
+#[imost_core::plugin(
+    "wvn_mlp",
+    "WVN's MLP d–256–32–(1+d): traversability + reconstruction with confidence-weighted negatives"
+)]
 impl LearnerConfig for WvnMlpConfig {
     fn build(&self, ctx: &BuildContext) -> Result<Box<dyn Learner>, ConfigError> {
         self.validate()?;
@@ -78,12 +81,6 @@ impl LearnerConfig for WvnMlpConfig {
         crate::build(&LearnerSpec::WvnMlp(self.clone()), ctx.feature_channels, ctx.seed)
     }
 }
-
-imost_core::register_plugin!(
-    Learner,
-    "wvn_mlp",
-    "WVN's MLP d–256–32–(1+d): traversability + reconstruction with confidence-weighted negatives"
-);
 
 /// Per-row weights of the traversability loss: 1 for labelled rows, and for unknown
 /// rows (WVN's negatives) clip((r − μ)/(2σ), 0, 1) = 1 − confidence, where μ, σ are the

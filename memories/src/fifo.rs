@@ -27,7 +27,10 @@ impl Default for FifoConfig {
     }
 }
 
-#[typetag::serde(name = "fifo")]
+#[imost_core::plugin(
+    "fifo",
+    "first in, first out queue of `capacity` nodes (or of an IDM's budget, `match_idm`), uniform sampling (paper: w/o IDM)"
+)]
 impl MemoryConfig for FifoConfig {
     fn build(&self, _: &BuildContext) -> Result<Box<dyn Memory>, ConfigError> {
         require_at_least("capacity", self.capacity, 1)?;
@@ -39,12 +42,6 @@ impl MemoryConfig for FifoConfig {
         Ok(Box::new(fifo))
     }
 }
-
-imost_core::register_plugin!(
-    Memory,
-    "fifo",
-    "first in, first out queue of `capacity` nodes (or of an IDM's budget, `match_idm`), uniform sampling (paper: w/o IDM)"
-);
 
 /// The newest nodes up to a capacity; one cluster (id 0).
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]

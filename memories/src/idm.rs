@@ -91,19 +91,16 @@ impl IdmConfig {
     }
 }
 
-#[typetag::serde(name = "idm")]
+#[imost_core::plugin(
+    "idm",
+    "the paper's incremental dynamic memory: new cluster when min D(V, V_c) ≥ λ, n_max per cluster, balanced loss-aware sampling"
+)]
 impl MemoryConfig for IdmConfig {
     fn build(&self, _: &BuildContext) -> Result<Box<dyn Memory>, ConfigError> {
         self.validate()?;
         Ok(Box::new(Idm::new(self.clone())))
     }
 }
-
-imost_core::register_plugin!(
-    Memory,
-    "idm",
-    "the paper's incremental dynamic memory: new cluster when min D(V, V_c) ≥ λ, n_max per cluster, balanced loss-aware sampling"
-);
 
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 struct Stored {

@@ -20,19 +20,16 @@ impl Default for WvnUnboundedConfig {
     }
 }
 
-#[typetag::serde(name = "wvn_unbounded")]
+#[imost_core::plugin(
+    "wvn_unbounded",
+    "every node ≥ min_spacing_m of travel apart, never evicted, uniform sampling (WVN)"
+)]
 impl MemoryConfig for WvnUnboundedConfig {
     fn build(&self, _: &BuildContext) -> Result<Box<dyn Memory>, ConfigError> {
         require_positive("min_spacing_m", self.min_spacing_m)?;
         Ok(Box::new(WvnUnbounded::new(self.min_spacing_m)))
     }
 }
-
-imost_core::register_plugin!(
-    Memory,
-    "wvn_unbounded",
-    "every node ≥ min_spacing_m of travel apart, never evicted, uniform sampling (WVN)"
-);
 
 /// Keeps every node spaced far enough along the path; one cluster (id 0).
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]

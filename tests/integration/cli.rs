@@ -5,6 +5,8 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
+use imost::core::config::{Family, kinds};
+
 use crate::common::{edit_line, repo_file, tiny_walk};
 
 fn imost(args: &[&str]) -> Output {
@@ -37,7 +39,7 @@ fn list_shows_every_plugin_sorted_per_trait() {
     assert_eq!(value(lines.next()), Some(expected.join(", ")), "{backends}");
     let runtimes = if cfg!(feature = "ort") { "ort" } else { "none (build with --features ort)" };
     assert_eq!(value(lines.next()).as_deref(), Some(runtimes), "{backends}");
-    let kinds: Vec<String> = plugins
+    let listed: Vec<String> = plugins
         .lines()
         .map(|line| {
             if line.starts_with("  ") {
@@ -47,32 +49,15 @@ fn list_shows_every_plugin_sorted_per_trait() {
             }
         })
         .collect();
-    assert_eq!(
-        kinds,
-        [
-            "FeatureExtractor",
-            "  hed",
-            "  lab_texture",
-            "  onnx",
-            "Annotator",
-            "  fastsam",
-            "  felzenszwalb_prompt",
-            "  footprint",
-            "  ground_truth",
-            "  knn",
-            "  slic",
-            "Memory",
-            "  fifo",
-            "  idm",
-            "  reservoir",
-            "  wvn_unbounded",
-            "Learner",
-            "  imost_vae",
-            "  wvn_mlp",
-            "Refiner",
-            "  segment_mean",
-        ]
-    );
+    // The binary lists what the library registers, family by family in pipeline order.
+    let expected: Vec<String> = Family::ALL
+        .iter()
+        .flat_map(|&family| {
+            std::iter::once(family.trait_name().to_owned()).chain(kinds(family).into_iter().map(|k| format!("  {k}")))
+        })
+        .collect();
+    assert!(expected.len() > Family::ALL.len() + 10, "the registry is nearly empty: {expected:?}");
+    assert_eq!(listed, expected);
 }
 
 #[test]
@@ -198,7 +183,9 @@ fn misspelt_kind_or_field_names_the_key_and_the_choices() {
     let config = write_config(dir.path(), "configs/wvn-fifo.toml", |t| t.replace("kind = \"fifo\"", "kind = \"fifi\""));
     let message = assert_clean_failure(&run_with(&config, &walk, &out));
     assert!(message.contains("edited.toml: `memory.kind`: unknown memory kind `fifi`"), "{message}");
-    assert!(message.contains("registered kinds: fifo, idm, reservoir, wvn_unbounded"), "{message}");
+    let registered = kinds(Family::Memory).join(", ");
+    assert!(registered.contains("fifo, idm"), "{registered}");
+    assert!(message.contains(&format!("registered kinds: {registered}")), "{message}");
 
     let config = write_config(dir.path(), "configs/wvn-fifo.toml", |t| t.replace("capacity = 150", "capacitty = 150"));
     let message = assert_clean_failure(&run_with(&config, &walk, &out));

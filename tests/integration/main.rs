@@ -12,3 +12,4 @@ mod cli;
 mod common;
 mod hostile;
 mod pipeline;
+mod plugin;

@@ -413,32 +413,49 @@ fn every_shipped_config_parses_and_builds() {
     assert_eq!(embedded.name, "imost-embedded");
 }
 
+/// The kinds the workspace's sources declare with `#[imost_core::plugin("kind", …)]`, in
+/// the crates this build links (a backend behind a feature counts only with it).
+fn declared_plugin_kinds() -> Vec<String> {
+    let behind_features = [
+        ("backends/burn", cfg!(feature = "burn")),
+        ("backends/tch", cfg!(feature = "tch")),
+        ("backends/ort", cfg!(feature = "ort")),
+    ];
+    let mut kinds = Vec::new();
+    let mut folders = vec![repo_file("")];
+    while let Some(folder) = folders.pop() {
+        for entry in std::fs::read_dir(&folder).unwrap() {
+            let path = entry.unwrap().path();
+            let relative = path.strip_prefix(repo_file("")).unwrap().to_string_lossy().into_owned();
+            let skipped = ["target", "fuzz", "tests", "docs", "results", ".git"].contains(&relative.as_str())
+                || behind_features.iter().any(|(crate_folder, on)| relative == *crate_folder && !on);
+            if path.is_dir() && !skipped {
+                folders.push(path);
+            } else if path.extension().is_some_and(|e| e == "rs") {
+                let text = std::fs::read_to_string(&path).unwrap();
+                for (_, rest) in text.match_indices("\n#[imost_core::plugin(").map(|(i, _)| text.split_at(i)) {
+                    let kind = rest.split('"').nth(1).expect("a kind string after the attribute");
+                    kinds.push(kind.to_owned());
+                }
+            }
+        }
+    }
+    kinds.sort();
+    kinds
+}
+
 #[test]
-fn registry_lists_every_plugin_and_agrees_with_typetag() {
-    let listed: Vec<(Family, &str)> = plugins().iter().map(|p| (p.family, p.kind)).collect();
-    assert_eq!(
-        listed,
-        vec![
-            (Family::Extractor, "hed"),
-            (Family::Extractor, "lab_texture"),
-            (Family::Extractor, "onnx"),
-            (Family::Annotator, "fastsam"),
-            (Family::Annotator, "felzenszwalb_prompt"),
-            (Family::Annotator, "footprint"),
-            (Family::Annotator, "ground_truth"),
-            (Family::Annotator, "knn"),
-            (Family::Annotator, "slic"),
-            (Family::Memory, "fifo"),
-            (Family::Memory, "idm"),
-            (Family::Memory, "reservoir"),
-            (Family::Memory, "wvn_unbounded"),
-            (Family::Learner, "imost_vae"),
-            (Family::Learner, "wvn_mlp"),
-            (Family::Refiner, "segment_mean"),
-        ]
-    );
-    // Every listed kind deserialises with its defaults and builds: the inventory list and
-    // the typetag registry cannot drift apart. Kinds that run a model file get a test
+fn every_plugin_the_workspace_declares_is_linked_and_builds() {
+    // build.rs links each plugin crate from the manifest; a crate it missed would be
+    // declared here and absent from the registry.
+    let mut registered: Vec<String> = plugins().iter().map(|p| p.kind.to_owned()).collect();
+    registered.sort();
+    assert_eq!(registered, declared_plugin_kinds());
+    for family in Family::ALL {
+        assert!(!kinds(family).is_empty(), "no {} registered", family.trait_name());
+    }
+    // Every registered kind deserialises with its defaults and builds: `#[plugin]` gave
+    // typetag and the registry one name. Kinds that run a model file get a test
     // fixture, and build only where the ort runtime is linked.
     let fixture = |name: &str| repo_file(&format!("backends/ort/tests/fixtures/{name}")).display().to_string();
     let required = |kind: &str| match kind {

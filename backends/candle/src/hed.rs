@@ -64,7 +64,7 @@ impl Default for HedConfig {
     }
 }
 
-#[typetag::serde(name = "hed")]
+#[imost_core::plugin("hed", "VGG16 stages with HED's BSDS500 weights on candle (cargo xtask fetch-weights hed)")]
 impl ExtractorConfig for HedConfig {
     fn build(&self, _: &BuildContext) -> std::result::Result<Box<dyn FeatureExtractor>, ConfigError> {
         if self.stages.is_empty() && !self.edges {
@@ -75,12 +75,6 @@ impl ExtractorConfig for HedConfig {
         Ok(Box::new(hed))
     }
 }
-
-imost_core::register_plugin!(
-    Extractor,
-    "hed",
-    "VGG16 stages with HED's BSDS500 weights on candle (cargo xtask fetch-weights hed)"
-);
 
 /// One k×k convolution (k = 3 or 1), its weight kept as the `[O, k·k·C]` matrix the
 /// im2col product needs.

@@ -19,19 +19,13 @@ impl Default for ReservoirConfig {
     }
 }
 
-#[typetag::serde(name = "reservoir")]
+#[imost_core::plugin("reservoir", "uniform random subset of the whole stream (algorithm R), uniform sampling")]
 impl MemoryConfig for ReservoirConfig {
     fn build(&self, ctx: &BuildContext) -> Result<Box<dyn Memory>, ConfigError> {
         imost_core::error::require_at_least("capacity", self.capacity, 1)?;
         Ok(Box::new(Reservoir { capacity: self.capacity, seed: ctx.seed, seen: 0, nodes: Vec::new() }))
     }
 }
-
-imost_core::register_plugin!(
-    Memory,
-    "reservoir",
-    "uniform random subset of the whole stream (algorithm R), uniform sampling"
-);
 
 /// Every node seen so far had the same chance, capacity / seen, to be kept.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]

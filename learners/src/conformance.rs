@@ -65,6 +65,7 @@ pub fn check_backend(backend: BackendName) {
         learns_the_toy_problem(&spec);
         is_deterministic(&spec);
         weights_round_trip(&spec);
+        checkpoint_round_trip(&spec);
         refuses_bad_input(&spec);
     }
 }
@@ -126,6 +127,47 @@ pub fn weights_round_trip(spec: &LearnerSpec) {
     assert!(message.contains("expected") && message.contains("found"), "{who}: {message}");
     assert_eq!(wider.predict(&wide_probe).expect("predict"), before, "{who}: a refused load changes nothing");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A checkpoint after some steps, loaded into a differently seeded model, goes on bit
+/// for bit as the uninterrupted model does (weights, Adam's moments and step count); a
+/// backend that cannot export its optimiser refuses both ways, naming itself.
+pub fn checkpoint_round_trip(spec: &LearnerSpec) {
+    let who = name(spec);
+    let (_, mut trained) = train(spec, 1, 12);
+    let dir = tempfile_dir();
+    let path = dir.join("checkpoint.safetensors");
+    let mut fresh = build(spec, CHANNELS, 2);
+    if !checkpoints(spec.backend()) {
+        for message in [
+            trained.save_checkpoint(&path).expect_err("no optimiser state").to_string(),
+            fresh.load_checkpoint(&path).expect_err("no optimiser state").to_string(),
+        ] {
+            assert!(message.contains(spec.backend().as_str()) && message.contains("checkpoint"), "{who}: {message}");
+        }
+        return;
+    }
+    trained.save_checkpoint(&path).expect("save a checkpoint");
+    fresh.load_checkpoint(&path).expect("load the checkpoint");
+    let nodes: Vec<ImageNode> = (0..6).map(|id| toy_node(id, CHANNELS)).collect();
+    let batch: Vec<&ImageNode> = nodes.iter().take(3).collect();
+    let (mut a, mut b) = (rng_for(9, "after"), rng_for(9, "after"));
+    for step in 0..3 {
+        let (x, y) =
+            (trained.train_step(&batch, &mut a).expect("step"), fresh.train_step(&batch, &mut b).expect("step"));
+        assert_eq!(x, y, "{who}: step {step} after the checkpoint differs from the uninterrupted model's");
+    }
+    let probe = probe_map(CHANNELS, 3, 3, 4);
+    assert_eq!(fresh.predict(&probe).expect("predict"), trained.predict(&probe).expect("predict"), "{who}");
+    let mut wider = build(spec, CHANNELS + 1, 0);
+    let message = wider.load_checkpoint(&path).expect_err("another shape must be refused").to_string();
+    assert!(message.contains("expected") && message.contains("found"), "{who}: {message}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Whether `backend` exports its optimiser's state (tch's Adam keeps it inside libtorch).
+fn checkpoints(backend: BackendName) -> bool {
+    backend != BackendName::Tch
 }
 
 /// NaN features and wrong widths are errors, at inference and in training.

@@ -106,11 +106,7 @@ impl ImostVaeConfig {
 
     /// Applies the anomaly-aware prediction (see `anomaly_scale`) in place; a no-op when off.
     pub fn gate_by_anomaly(&self, traversability: &mut [f32], reconstruction: &[f32]) {
-        if self.anomaly_scale > 0.0 {
-            for (p, r) in traversability.iter_mut().zip(reconstruction) {
-                *p *= (-r / self.anomaly_scale).exp();
-            }
-        }
+        crate::network::gate_by_anomaly(self.anomaly_scale, traversability, reconstruction);
     }
 
     /// Per-row weights of the BCE: 1 for labelled rows, `unknown_weight` for unknown ones.

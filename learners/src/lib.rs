@@ -4,7 +4,8 @@
 //!
 //! A learner config names its backend (`backend = "candle" | "native" | "burn" | "tch"`); the
 //! config is validated here, and `build` hands it to the backend registered under that
-//! name. Everything random (initial weights, pixel draws, the VAE's ε) is drawn here,
+//! name; the backend implements each learner's [`Network`] (its maths) and
+//! [`NetworkLearner`] makes it a learner. Everything random (initial weights, pixel draws, the VAE's ε) is drawn here,
 //! from the config seed, so every backend sees the same numbers and the
 //! [`conformance`] suite can require their loss curves to agree.
 
@@ -12,6 +13,7 @@ pub mod adam;
 pub mod batch;
 pub mod conformance;
 pub mod imost_vae;
+pub mod network;
 pub mod testing;
 pub mod weights;
 pub mod wvn_mlp;
@@ -19,6 +21,7 @@ pub mod wvn_mlp;
 use imost_core::{ConfigError, Learner};
 
 pub use imost_vae::ImostVaeConfig;
+pub use network::{Network, NetworkLearner, OptimiserState, build_learner};
 pub use wvn_mlp::WvnMlpConfig;
 
 /// The inference backends a learner config may name.

@@ -1,13 +1,12 @@
 //! `imost_vae` on burn: the paper's VAE + head (defined in `imost_learners::imost_vae`).
 
-use std::path::Path;
-
 use burn::tensor::activation::{relu, sigmoid};
 use burn::tensor::{Device, Tensor};
-use imost_core::{FeatureMap, ImageNode, Label, Learner, ScoreMap, TrainReport};
-use imost_learners::ImostVaeConfig;
+use imost_core::{FeatureMap, ImageNode, Label, TrainReport};
 use imost_learners::batch::{PixelBatch, check_loss, infer_chunked};
 use imost_learners::imost_vae::{LOGVAR_LIMIT, STACKS, draw_eps};
+use imost_learners::weights::WeightStack;
+use imost_learners::{ImostVaeConfig, Network, OptimiserState};
 use rand::RngCore;
 
 use crate::mlp::{AdamStepper, Mlp};
@@ -48,19 +47,9 @@ impl ImostVae {
         let adam = AdamStepper::new(config.learning_rate, parameters);
         Self { config, inputs, encoder, decoder, head, adam, device }
     }
+}
 
-    fn infer(&self, features: &FeatureMap) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
-        let (encoder, decoder, head) = (self.encoder.frozen(), self.decoder.frozen(), self.head.frozen());
-        let device = self.device.clone().inner();
-        infer_chunked(features, self.inputs, |rows, n| {
-            let x = matrix(rows.to_vec(), n, self.inputs, &device);
-            let (mu, _) = split_latent(encoder.forward(x.clone()), self.config.latent);
-            let trav = sigmoid(head.forward(mu.clone())).squeeze_dim::<1>(1);
-            let reco = (decoder.forward(mu) - x).square().mean_dim(1).squeeze_dim::<1>(1);
-            Ok((host(trav)?, host(reco)?))
-        })
-    }
-
+impl Network for ImostVae {
     fn step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> imost_core::Result<TrainReport> {
         let (d, l) = (self.inputs, self.config.latent);
         let pixels = PixelBatch::draw(batch, d, self.config.pixels_per_node, rng)?;
@@ -112,29 +101,32 @@ impl ImostVae {
             node_losses: pixels.node_losses(batch, &reco_values),
         })
     }
-}
 
-impl Learner for ImostVae {
-    fn train_step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> imost_core::Result<TrainReport> {
-        self.step(batch, rng)
+    fn infer(&self, features: &FeatureMap) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
+        let (encoder, decoder, head) = (self.encoder.frozen(), self.decoder.frozen(), self.head.frozen());
+        let device = self.device.clone().inner();
+        infer_chunked(features, self.inputs, |rows, n| {
+            let x = matrix(rows.to_vec(), n, self.inputs, &device);
+            let (mu, _) = split_latent(encoder.forward(x.clone()), self.config.latent);
+            let trav = sigmoid(head.forward(mu.clone())).squeeze_dim::<1>(1);
+            let reco = (decoder.forward(mu) - x).square().mean_dim(1).squeeze_dim::<1>(1);
+            Ok((host(trav)?, host(reco)?))
+        })
     }
 
-    fn predict(&self, features: &FeatureMap) -> imost_core::Result<ScoreMap> {
-        let (mut trav, reco) = self.infer(features)?;
-        self.config.gate_by_anomaly(&mut trav, &reco);
-        ScoreMap::new(features.width(), features.height(), trav)
+    fn stacks(&self) -> Vec<&dyn WeightStack> {
+        vec![&self.encoder, &self.decoder, &self.head]
     }
 
-    fn reconstruction_error(&self, features: &FeatureMap) -> imost_core::Result<ScoreMap> {
-        let (_, reco) = self.infer(features)?;
-        ScoreMap::new(features.width(), features.height(), reco)
+    fn stacks_mut(&mut self) -> Vec<&mut dyn WeightStack> {
+        vec![&mut self.encoder, &mut self.decoder, &mut self.head]
     }
 
-    fn save(&self, path: &Path) -> imost_core::Result<()> {
-        imost_learners::weights::save_stacks(&[&self.encoder, &self.decoder, &self.head], path)
+    fn optimiser_state(&self) -> imost_core::Result<Option<OptimiserState>> {
+        Ok(Some(self.adam.state(&[&self.encoder, &self.decoder, &self.head])?))
     }
 
-    fn load(&mut self, path: &Path) -> imost_core::Result<()> {
-        imost_learners::weights::load_stacks(&mut [&mut self.encoder, &mut self.decoder, &mut self.head], path)
+    fn restore_optimiser(&mut self, state: OptimiserState) -> imost_core::Result<()> {
+        self.adam.restore(state)
     }
 }

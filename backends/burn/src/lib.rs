@@ -38,10 +38,12 @@ pub(crate) fn host<const D: usize>(tensor: Tensor<D>) -> imost_core::Result<Vec<
 }
 
 fn build(spec: &LearnerSpec, inputs: usize, seed: u64) -> imost_core::Result<Box<dyn imost_core::Learner>> {
-    Ok(match spec {
-        LearnerSpec::WvnMlp(config) => Box::new(WvnMlp::new(config.clone(), inputs, seed)),
-        LearnerSpec::ImostVae(config) => Box::new(ImostVae::new(config.clone(), inputs, seed)),
-    })
+    imost_learners::build_learner(
+        BackendName::Burn,
+        spec,
+        |c| Ok(WvnMlp::new(c.clone(), inputs, seed)),
+        |c| Ok(ImostVae::new(c.clone(), inputs, seed)),
+    )
 }
 
 imost_learners::register_backend!(BackendName::Burn, build);

@@ -1,13 +1,14 @@
 //! A stack of linear layers as plain burn tensors (weight out × in, bias 1 × out, the
 //! shared file layout), stepped by burn's Adam one parameter at a time.
 
-use burn::optim::{Adam, AdamConfig, AdamState, Optimizer};
+use burn::optim::{Adam, AdamConfig, AdamState, AdaptiveMomentumState, Optimizer};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 use imost_core::init::LinearInit;
 use imost_learners::weights::{NamedTensor, WeightStack};
+use imost_learners::{OptimiserState, adam};
 
-use crate::{host, matrix};
+use crate::{host, matrix, training_device};
 
 /// Linear layers with ReLU between them (none after the last).
 pub(crate) struct Mlp {
@@ -85,6 +86,7 @@ pub(crate) struct AdamStepper {
     adam: Adam,
     learning_rate: f64,
     states: Vec<Option<AdamState<2>>>,
+    steps: u64,
 }
 
 impl AdamStepper {
@@ -94,7 +96,7 @@ impl AdamStepper {
             .with_beta_2(imost_learners::adam::BETA2 as f32)
             .with_epsilon(imost_learners::adam::EPSILON as f32)
             .build();
-        Self { adam, learning_rate, states: vec![None; parameters] }
+        Self { adam, learning_rate, states: vec![None; parameters], steps: 0 }
     }
 
     /// One update of every parameter of `mlps` from the gradients of `loss`.
@@ -108,5 +110,53 @@ impl AdamStepper {
                 *parameter = Tensor::from_inner(updated).require_grad();
             }
         }
+        self.steps += 1;
+    }
+
+    /// Adam's moments for every parameter of `mlps`, in order (zeros before a
+    /// parameter's first update), and the steps taken: what a checkpoint keeps.
+    pub fn state(&self, mlps: &[&Mlp]) -> imost_core::Result<OptimiserState> {
+        let shapes = mlps.iter().flat_map(|m| m.layers.iter().flat_map(|(w, b)| [w.dims(), b.dims()]));
+        let mut moments = Vec::new();
+        for (i, (shape, state)) in shapes.zip(&self.states).enumerate() {
+            let zeros = || vec![0.0; shape[0] * shape[1]];
+            let (m, v) = match state {
+                Some(s) => (host(s.momentum.moment_1.clone())?, host(s.momentum.moment_2.clone())?),
+                None => (zeros(), zeros()),
+            };
+            for (kind, values) in [("m", m), ("v", v)] {
+                moments.push(NamedTensor { name: adam::moment_name(kind, i), shape: shape.to_vec(), values });
+            }
+        }
+        Ok(OptimiserState { moments, steps: self.steps })
+    }
+
+    /// Restores what [`state`](Self::state) gave (shapes checked by the loader).
+    pub fn restore(&mut self, state: OptimiserState) -> imost_core::Result<()> {
+        let moment = |kind: &str, i: usize| {
+            let name = adam::moment_name(kind, i);
+            let tensor = state
+                .moments
+                .iter()
+                .find(|t| t.name == name)
+                .ok_or_else(|| imost_core::Error::InvalidInput(format!("the checkpoint has no `{name}`")))?;
+            let [rows, columns] = [tensor.shape[0], tensor.shape.get(1).copied().unwrap_or(1)];
+            Ok::<_, imost_core::Error>(matrix(tensor.values.clone(), rows, columns, &training_device()).inner())
+        };
+        for (i, slot) in self.states.iter_mut().enumerate() {
+            *slot = if state.steps == 0 {
+                None
+            } else {
+                let momentum = AdaptiveMomentumState {
+                    time: state.steps as usize,
+                    moment_1: moment("m", i)?,
+                    moment_2: moment("v", i)?,
+                    max_moment_2: None,
+                };
+                Some(AdamState { momentum })
+            };
+        }
+        self.steps = state.steps;
+        Ok(())
     }
 }

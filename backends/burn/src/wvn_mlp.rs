@@ -1,12 +1,11 @@
 //! `wvn_mlp` on burn: WVN's MLP (defined in `imost_learners::wvn_mlp`).
 
-use std::path::Path;
-
 use burn::tensor::activation::sigmoid;
 use burn::tensor::{Device, Tensor};
-use imost_core::{FeatureMap, ImageNode, Label, Learner, ScoreMap, TrainReport};
+use imost_core::{FeatureMap, ImageNode, Label, TrainReport};
 use imost_learners::batch::{PixelBatch, check_loss, infer_chunked};
-use imost_learners::{WvnMlpConfig, wvn_mlp};
+use imost_learners::weights::WeightStack;
+use imost_learners::{Network, OptimiserState, WvnMlpConfig, wvn_mlp};
 use rand::RngCore;
 
 use crate::mlp::{AdamStepper, Mlp};
@@ -42,17 +41,9 @@ impl WvnMlp {
         let adam = AdamStepper::new(config.learning_rate, mlp.parameter_count());
         Self { config, inputs, mlp, adam, device }
     }
+}
 
-    fn infer(&self, features: &FeatureMap) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
-        let frozen = self.mlp.frozen();
-        let device = self.device.clone().inner();
-        infer_chunked(features, self.inputs, |rows, n| {
-            let x = matrix(rows.to_vec(), n, self.inputs, &device);
-            let (trav, reco) = split(frozen.forward(x.clone()), x, self.inputs);
-            Ok((host(trav)?, host(reco)?))
-        })
-    }
-
+impl Network for WvnMlp {
     fn step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> imost_core::Result<TrainReport> {
         let d = self.inputs;
         let pixels = PixelBatch::draw(batch, d, self.config.pixels_per_node, rng)?;
@@ -79,28 +70,30 @@ impl WvnMlp {
             node_losses: pixels.node_losses(batch, &reco_values),
         })
     }
-}
 
-impl Learner for WvnMlp {
-    fn train_step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> imost_core::Result<TrainReport> {
-        self.step(batch, rng)
+    fn infer(&self, features: &FeatureMap) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
+        let frozen = self.mlp.frozen();
+        let device = self.device.clone().inner();
+        infer_chunked(features, self.inputs, |rows, n| {
+            let x = matrix(rows.to_vec(), n, self.inputs, &device);
+            let (trav, reco) = split(frozen.forward(x.clone()), x, self.inputs);
+            Ok((host(trav)?, host(reco)?))
+        })
     }
 
-    fn predict(&self, features: &FeatureMap) -> imost_core::Result<ScoreMap> {
-        let (trav, _) = self.infer(features)?;
-        ScoreMap::new(features.width(), features.height(), trav)
+    fn stacks(&self) -> Vec<&dyn WeightStack> {
+        vec![&self.mlp]
     }
 
-    fn reconstruction_error(&self, features: &FeatureMap) -> imost_core::Result<ScoreMap> {
-        let (_, reco) = self.infer(features)?;
-        ScoreMap::new(features.width(), features.height(), reco)
+    fn stacks_mut(&mut self) -> Vec<&mut dyn WeightStack> {
+        vec![&mut self.mlp]
     }
 
-    fn save(&self, path: &Path) -> imost_core::Result<()> {
-        imost_learners::weights::save_stacks(&[&self.mlp], path)
+    fn optimiser_state(&self) -> imost_core::Result<Option<OptimiserState>> {
+        Ok(Some(self.adam.state(&[&self.mlp])?))
     }
 
-    fn load(&mut self, path: &Path) -> imost_core::Result<()> {
-        imost_learners::weights::load_stacks(&mut [&mut self.mlp], path)
+    fn restore_optimiser(&mut self, state: OptimiserState) -> imost_core::Result<()> {
+        self.adam.restore(state)
     }
 }

@@ -101,22 +101,3 @@ impl Adam {
         Ok(())
     }
 }
-
-/// A checkpoint file: the weights of `stacks`, `adam`'s moments and its step count.
-pub fn save_checkpoint(
-    stacks: &[&dyn imost_learners::weights::WeightStack],
-    adam: &Adam,
-    path: &std::path::Path,
-) -> imost_core::Result<()> {
-    adam::save_checkpoint(stacks, adam.moments()?, adam.steps(), path)
-}
-
-/// Restores what [`save_checkpoint`] wrote, refusing other shapes and a missing step count.
-pub fn load_checkpoint(
-    stacks: &mut [&mut dyn imost_learners::weights::WeightStack],
-    adam: &mut Adam,
-    path: &std::path::Path,
-) -> imost_core::Result<()> {
-    let (moments, steps) = adam::load_checkpoint(stacks, &adam.moments()?, path)?;
-    adam.restore(&moments, steps).map_err(Into::into)
-}

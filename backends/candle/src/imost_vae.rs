@@ -1,12 +1,11 @@
 //! `imost_vae` on candle: the paper's VAE + head (defined in `imost_learners::imost_vae`).
 
-use std::path::Path;
-
 use candle_core::{D, Device, Tensor};
-use imost_core::{FeatureMap, ImageNode, Label, Learner, ScoreMap, TrainReport};
-use imost_learners::ImostVaeConfig;
+use imost_core::{FeatureMap, ImageNode, Label, TrainReport};
 use imost_learners::batch::{PixelBatch, check_loss, infer_chunked};
 use imost_learners::imost_vae::{LOGVAR_LIMIT, STACKS, draw_eps};
+use imost_learners::weights::WeightStack;
+use imost_learners::{ImostVaeConfig, Network, OptimiserState};
 use rand::RngCore;
 
 use crate::Result;
@@ -48,20 +47,7 @@ impl ImostVae {
         Ok((out.narrow(1, 0, l)?, logvar))
     }
 
-    fn infer(&self, features: &FeatureMap) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
-        infer_chunked(features, self.inputs, |rows, n| {
-            let pass = || -> Result<(Vec<f32>, Vec<f32>)> {
-                let x = Tensor::from_slice(rows, (n, self.inputs), &self.device)?;
-                let (mu, _) = self.encode(&x)?;
-                let trav = candle_nn::ops::sigmoid(&self.head.forward(&mu)?.squeeze(1)?)?.to_vec1::<f32>()?;
-                let reco = (self.decoder.forward(&mu)? - x)?.sqr()?.mean(D::Minus1)?.to_vec1::<f32>()?;
-                Ok((trav, reco))
-            };
-            pass().map_err(Into::into)
-        })
-    }
-
-    fn step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> Result<TrainReport> {
+    fn train(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> Result<TrainReport> {
         let (d, l) = (self.inputs, self.config.latent);
         let pixels = PixelBatch::draw(batch, d, self.config.pixels_per_node, rng)?;
         let rows = pixels.rows();
@@ -116,39 +102,37 @@ impl ImostVae {
     }
 }
 
-impl Learner for ImostVae {
-    fn train_step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> imost_core::Result<TrainReport> {
-        self.step(batch, rng).map_err(Into::into)
+impl Network for ImostVae {
+    fn step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> imost_core::Result<TrainReport> {
+        self.train(batch, rng).map_err(Into::into)
     }
 
-    fn predict(&self, features: &FeatureMap) -> imost_core::Result<ScoreMap> {
-        let (mut trav, reco) = self.infer(features)?;
-        self.config.gate_by_anomaly(&mut trav, &reco);
-        ScoreMap::new(features.width(), features.height(), trav)
+    fn infer(&self, features: &FeatureMap) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
+        infer_chunked(features, self.inputs, |rows, n| {
+            let pass = || -> Result<(Vec<f32>, Vec<f32>)> {
+                let x = Tensor::from_slice(rows, (n, self.inputs), &self.device)?;
+                let (mu, _) = self.encode(&x)?;
+                let trav = candle_nn::ops::sigmoid(&self.head.forward(&mu)?.squeeze(1)?)?.to_vec1::<f32>()?;
+                let reco = (self.decoder.forward(&mu)? - x)?.sqr()?.mean(D::Minus1)?.to_vec1::<f32>()?;
+                Ok((trav, reco))
+            };
+            pass().map_err(Into::into)
+        })
     }
 
-    fn reconstruction_error(&self, features: &FeatureMap) -> imost_core::Result<ScoreMap> {
-        let (_, reco) = self.infer(features)?;
-        ScoreMap::new(features.width(), features.height(), reco)
+    fn stacks(&self) -> Vec<&dyn WeightStack> {
+        vec![&self.encoder, &self.decoder, &self.head]
     }
 
-    fn save(&self, path: &Path) -> imost_core::Result<()> {
-        imost_learners::weights::save_stacks(&[&self.encoder, &self.decoder, &self.head], path)
+    fn stacks_mut(&mut self) -> Vec<&mut dyn WeightStack> {
+        vec![&mut self.encoder, &mut self.decoder, &mut self.head]
     }
 
-    fn load(&mut self, path: &Path) -> imost_core::Result<()> {
-        imost_learners::weights::load_stacks(&mut [&mut self.encoder, &mut self.decoder, &mut self.head], path)
+    fn optimiser_state(&self) -> imost_core::Result<Option<OptimiserState>> {
+        Ok(Some(OptimiserState { moments: self.optimiser.moments()?, steps: self.optimiser.steps() }))
     }
 
-    fn save_checkpoint(&self, path: &Path) -> imost_core::Result<()> {
-        crate::adam::save_checkpoint(&[&self.encoder, &self.decoder, &self.head], &self.optimiser, path)
-    }
-
-    fn load_checkpoint(&mut self, path: &Path) -> imost_core::Result<()> {
-        crate::adam::load_checkpoint(
-            &mut [&mut self.encoder, &mut self.decoder, &mut self.head],
-            &mut self.optimiser,
-            path,
-        )
+    fn restore_optimiser(&mut self, state: OptimiserState) -> imost_core::Result<()> {
+        self.optimiser.restore(&state.moments, state.steps).map_err(Into::into)
     }
 }

@@ -36,10 +36,12 @@ impl From<CandleError> for imost_core::Error {
 pub type Result<T, E = CandleError> = std::result::Result<T, E>;
 
 fn build(spec: &LearnerSpec, inputs: usize, seed: u64) -> imost_core::Result<Box<dyn imost_core::Learner>> {
-    Ok(match spec {
-        LearnerSpec::WvnMlp(config) => Box::new(WvnMlp::new(config.clone(), inputs, seed)?),
-        LearnerSpec::ImostVae(config) => Box::new(ImostVae::new(config.clone(), inputs, seed)?),
-    })
+    imost_learners::build_learner(
+        BackendName::Candle,
+        spec,
+        |c| Ok(WvnMlp::new(c.clone(), inputs, seed)?),
+        |c| Ok(ImostVae::new(c.clone(), inputs, seed)?),
+    )
 }
 
 imost_learners::register_backend!(BackendName::Candle, build);

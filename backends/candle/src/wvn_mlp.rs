@@ -1,11 +1,10 @@
 //! `wvn_mlp` on candle: WVN's MLP (defined in `imost_learners::wvn_mlp`).
 
-use std::path::Path;
-
 use candle_core::{D, DType, Device, Tensor};
-use imost_core::{FeatureMap, ImageNode, Label, Learner, ScoreMap, TrainReport};
+use imost_core::{FeatureMap, ImageNode, Label, TrainReport};
 use imost_learners::batch::{PixelBatch, check_loss, infer_chunked};
-use imost_learners::{WvnMlpConfig, wvn_mlp};
+use imost_learners::weights::WeightStack;
+use imost_learners::{Network, OptimiserState, WvnMlpConfig, wvn_mlp};
 use rand::RngCore;
 
 use crate::Result;
@@ -31,19 +30,7 @@ impl WvnMlp {
         Ok(Self { config, inputs, mlp, optimiser, device })
     }
 
-    fn infer(&self, features: &FeatureMap) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
-        infer_chunked(features, self.inputs, |rows, n| {
-            let pass = || -> Result<(Vec<f32>, Vec<f32>)> {
-                let x = Tensor::from_slice(rows, (n, self.inputs), &self.device)?;
-                let out = self.mlp.forward(&x)?;
-                let trav = candle_nn::ops::sigmoid(&out.narrow(1, 0, 1)?.squeeze(1)?)?.to_vec1::<f32>()?;
-                Ok((trav, reconstruction_error(&out, &x)?.to_vec1::<f32>()?))
-            };
-            pass().map_err(Into::into)
-        })
-    }
-
-    fn step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> Result<TrainReport> {
+    fn train(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> Result<TrainReport> {
         let d = self.inputs;
         let pixels = PixelBatch::draw(batch, d, self.config.pixels_per_node, rng)?;
         let rows = pixels.rows();
@@ -79,34 +66,36 @@ fn reconstruction_error(out: &Tensor, x: &Tensor) -> Result<Tensor> {
     Ok((out.narrow(1, 1, d)? - x)?.sqr()?.mean(D::Minus1)?)
 }
 
-impl Learner for WvnMlp {
-    fn train_step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> imost_core::Result<TrainReport> {
-        self.step(batch, rng).map_err(Into::into)
+impl Network for WvnMlp {
+    fn step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> imost_core::Result<TrainReport> {
+        self.train(batch, rng).map_err(Into::into)
     }
 
-    fn predict(&self, features: &FeatureMap) -> imost_core::Result<ScoreMap> {
-        let (trav, _) = self.infer(features)?;
-        ScoreMap::new(features.width(), features.height(), trav)
+    fn infer(&self, features: &FeatureMap) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
+        infer_chunked(features, self.inputs, |rows, n| {
+            let pass = || -> Result<(Vec<f32>, Vec<f32>)> {
+                let x = Tensor::from_slice(rows, (n, self.inputs), &self.device)?;
+                let out = self.mlp.forward(&x)?;
+                let trav = candle_nn::ops::sigmoid(&out.narrow(1, 0, 1)?.squeeze(1)?)?.to_vec1::<f32>()?;
+                Ok((trav, reconstruction_error(&out, &x)?.to_vec1::<f32>()?))
+            };
+            pass().map_err(Into::into)
+        })
     }
 
-    fn reconstruction_error(&self, features: &FeatureMap) -> imost_core::Result<ScoreMap> {
-        let (_, reco) = self.infer(features)?;
-        ScoreMap::new(features.width(), features.height(), reco)
+    fn stacks(&self) -> Vec<&dyn WeightStack> {
+        vec![&self.mlp]
     }
 
-    fn save(&self, path: &Path) -> imost_core::Result<()> {
-        imost_learners::weights::save_stacks(&[&self.mlp], path)
+    fn stacks_mut(&mut self) -> Vec<&mut dyn WeightStack> {
+        vec![&mut self.mlp]
     }
 
-    fn load(&mut self, path: &Path) -> imost_core::Result<()> {
-        imost_learners::weights::load_stacks(&mut [&mut self.mlp], path)
+    fn optimiser_state(&self) -> imost_core::Result<Option<OptimiserState>> {
+        Ok(Some(OptimiserState { moments: self.optimiser.moments()?, steps: self.optimiser.steps() }))
     }
 
-    fn save_checkpoint(&self, path: &Path) -> imost_core::Result<()> {
-        crate::adam::save_checkpoint(&[&self.mlp], &self.optimiser, path)
-    }
-
-    fn load_checkpoint(&mut self, path: &Path) -> imost_core::Result<()> {
-        crate::adam::load_checkpoint(&mut [&mut self.mlp], &mut self.optimiser, path)
+    fn restore_optimiser(&mut self, state: OptimiserState) -> imost_core::Result<()> {
+        self.optimiser.restore(&state.moments, state.steps).map_err(Into::into)
     }
 }

@@ -99,18 +99,3 @@ impl Adam {
         Ok(())
     }
 }
-
-/// A checkpoint file of `networks` and `adam`'s state (the weights file plus moments).
-pub fn save_checkpoint(networks: &[&Dense], adam: &Adam, path: &std::path::Path) -> imost_core::Result<()> {
-    let stacks: Vec<&dyn imost_learners::weights::WeightStack> =
-        networks.iter().map(|n| *n as &dyn imost_learners::weights::WeightStack).collect();
-    adam::save_checkpoint(&stacks, adam.moments(), adam.steps(), path)
-}
-
-/// Restores what [`save_checkpoint`] wrote, refusing other shapes before anything changes.
-pub fn load_checkpoint(networks: &mut [&mut Dense], adam: &mut Adam, path: &std::path::Path) -> imost_core::Result<()> {
-    let mut stacks: Vec<&mut dyn imost_learners::weights::WeightStack> =
-        networks.iter_mut().map(|n| &mut **n as &mut dyn imost_learners::weights::WeightStack).collect();
-    let (moments, steps) = adam::load_checkpoint(&mut stacks, &adam.moments(), path)?;
-    adam.restore(&moments, steps)
-}

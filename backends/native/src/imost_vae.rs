@@ -9,12 +9,11 @@
 //! the head into z, and the reparameterisation into the first encoder pass; the encoder's
 //! gradients from both passes add up.
 
-use std::path::Path;
-
-use imost_core::{Error, FeatureMap, ImageNode, Label, Learner, ScoreMap, TrainReport};
-use imost_learners::ImostVaeConfig;
+use imost_core::{Error, FeatureMap, ImageNode, Label, TrainReport};
 use imost_learners::batch::{PixelBatch, check_loss, infer_chunked};
 use imost_learners::imost_vae::{LOGVAR_LIMIT, STACKS, draw_eps};
+use imost_learners::weights::WeightStack;
+use imost_learners::{ImostVaeConfig, Network, OptimiserState};
 use ndarray::{Array2, ArrayView2, Axis, Zip, s};
 use rand::RngCore;
 
@@ -80,19 +79,9 @@ impl ImostVae {
         let optimiser = Adam::new(&[&encoder, &decoder, &head], config.learning_rate);
         Ok(Self { config, inputs, encoder, decoder, head, optimiser })
     }
+}
 
-    fn infer(&self, features: &FeatureMap) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
-        let l = self.config.latent;
-        infer_chunked(features, self.inputs, |rows, n| {
-            let x = rows_view(rows, n, self.inputs)?;
-            let encoded = self.encoder.forward(x);
-            let mu = encoded.slice(s![.., ..l]);
-            let trav = self.head.forward(mu).column(0).iter().map(|&v| sigmoid(v)).collect();
-            let reco = mean_square_rows(&(self.decoder.forward(mu) - x));
-            Ok((trav, reco))
-        })
-    }
-
+impl Network for ImostVae {
     fn step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> imost_core::Result<TrainReport> {
         let (d, l, config) = (self.inputs, self.config.latent, &self.config);
         let pixels = PixelBatch::draw(batch, d, config.pixels_per_node, rng)?;
@@ -184,41 +173,32 @@ impl ImostVae {
             node_losses: pixels.node_losses(batch, &reco_rows),
         })
     }
-}
 
-impl Learner for ImostVae {
-    fn train_step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> imost_core::Result<TrainReport> {
-        self.step(batch, rng)
+    fn infer(&self, features: &FeatureMap) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
+        let l = self.config.latent;
+        infer_chunked(features, self.inputs, |rows, n| {
+            let x = rows_view(rows, n, self.inputs)?;
+            let encoded = self.encoder.forward(x);
+            let mu = encoded.slice(s![.., ..l]);
+            let trav = self.head.forward(mu).column(0).iter().map(|&v| sigmoid(v)).collect();
+            let reco = mean_square_rows(&(self.decoder.forward(mu) - x));
+            Ok((trav, reco))
+        })
     }
 
-    fn predict(&self, features: &FeatureMap) -> imost_core::Result<ScoreMap> {
-        let (mut trav, reco) = self.infer(features)?;
-        self.config.gate_by_anomaly(&mut trav, &reco);
-        ScoreMap::new(features.width(), features.height(), trav)
+    fn stacks(&self) -> Vec<&dyn WeightStack> {
+        vec![&self.encoder, &self.decoder, &self.head]
     }
 
-    fn reconstruction_error(&self, features: &FeatureMap) -> imost_core::Result<ScoreMap> {
-        let (_, reco) = self.infer(features)?;
-        ScoreMap::new(features.width(), features.height(), reco)
+    fn stacks_mut(&mut self) -> Vec<&mut dyn WeightStack> {
+        vec![&mut self.encoder, &mut self.decoder, &mut self.head]
     }
 
-    fn save(&self, path: &Path) -> imost_core::Result<()> {
-        imost_learners::weights::save_stacks(&[&self.encoder, &self.decoder, &self.head], path)
+    fn optimiser_state(&self) -> imost_core::Result<Option<OptimiserState>> {
+        Ok(Some(OptimiserState { moments: self.optimiser.moments(), steps: self.optimiser.steps() }))
     }
 
-    fn load(&mut self, path: &Path) -> imost_core::Result<()> {
-        imost_learners::weights::load_stacks(&mut [&mut self.encoder, &mut self.decoder, &mut self.head], path)
-    }
-
-    fn save_checkpoint(&self, path: &Path) -> imost_core::Result<()> {
-        crate::adam::save_checkpoint(&[&self.encoder, &self.decoder, &self.head], &self.optimiser, path)
-    }
-
-    fn load_checkpoint(&mut self, path: &Path) -> imost_core::Result<()> {
-        crate::adam::load_checkpoint(
-            &mut [&mut self.encoder, &mut self.decoder, &mut self.head],
-            &mut self.optimiser,
-            path,
-        )
+    fn restore_optimiser(&mut self, state: OptimiserState) -> imost_core::Result<()> {
+        self.optimiser.restore(&state.moments, state.steps)
     }
 }

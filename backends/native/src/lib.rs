@@ -18,10 +18,12 @@ pub use imost_vae::ImostVae;
 pub use wvn_mlp::WvnMlp;
 
 fn build(spec: &LearnerSpec, inputs: usize, seed: u64) -> imost_core::Result<Box<dyn imost_core::Learner>> {
-    Ok(match spec {
-        LearnerSpec::WvnMlp(config) => Box::new(WvnMlp::new(config.clone(), inputs, seed)?),
-        LearnerSpec::ImostVae(config) => Box::new(ImostVae::new(config.clone(), inputs, seed)?),
-    })
+    imost_learners::build_learner(
+        BackendName::Native,
+        spec,
+        |c| WvnMlp::new(c.clone(), inputs, seed),
+        |c| ImostVae::new(c.clone(), inputs, seed),
+    )
 }
 
 imost_learners::register_backend!(BackendName::Native, build);

@@ -5,11 +5,10 @@
 //! w_trav·mean_rows w·(p − t)² + w_reco·Σ_pos mean_j (out₁.. − x)² / P, where the
 //! weights w come from the reconstruction error on the host (no gradient through them).
 
-use std::path::Path;
-
-use imost_core::{Error, FeatureMap, ImageNode, Label, Learner, ScoreMap, TrainReport};
+use imost_core::{Error, FeatureMap, ImageNode, Label, TrainReport};
 use imost_learners::batch::{PixelBatch, check_loss, infer_chunked};
-use imost_learners::{WvnMlpConfig, wvn_mlp};
+use imost_learners::weights::WeightStack;
+use imost_learners::{Network, OptimiserState, WvnMlpConfig, wvn_mlp};
 use ndarray::{Array2, ArrayView2, s};
 use rand::RngCore;
 
@@ -55,14 +54,9 @@ impl WvnMlp {
         ArrayView2::from_shape((n, self.inputs), values)
             .map_err(|e| Error::shape("feature rows", format!("{n} × {}", self.inputs), e.to_string()))
     }
+}
 
-    fn infer(&self, features: &FeatureMap) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
-        infer_chunked(features, self.inputs, |rows, n| {
-            let x = self.rows(rows, n)?;
-            Ok(split_output(&self.mlp.forward(x), x))
-        })
-    }
-
+impl Network for WvnMlp {
     fn step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> imost_core::Result<TrainReport> {
         let d = self.inputs;
         let pixels = PixelBatch::draw(batch, d, self.config.pixels_per_node, rng)?;
@@ -105,36 +99,27 @@ impl WvnMlp {
             node_losses: pixels.node_losses(batch, &reco),
         })
     }
-}
 
-impl Learner for WvnMlp {
-    fn train_step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> imost_core::Result<TrainReport> {
-        self.step(batch, rng)
+    fn infer(&self, features: &FeatureMap) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
+        infer_chunked(features, self.inputs, |rows, n| {
+            let x = self.rows(rows, n)?;
+            Ok(split_output(&self.mlp.forward(x), x))
+        })
     }
 
-    fn predict(&self, features: &FeatureMap) -> imost_core::Result<ScoreMap> {
-        let (trav, _) = self.infer(features)?;
-        ScoreMap::new(features.width(), features.height(), trav)
+    fn stacks(&self) -> Vec<&dyn WeightStack> {
+        vec![&self.mlp]
     }
 
-    fn reconstruction_error(&self, features: &FeatureMap) -> imost_core::Result<ScoreMap> {
-        let (_, reco) = self.infer(features)?;
-        ScoreMap::new(features.width(), features.height(), reco)
+    fn stacks_mut(&mut self) -> Vec<&mut dyn WeightStack> {
+        vec![&mut self.mlp]
     }
 
-    fn save(&self, path: &Path) -> imost_core::Result<()> {
-        imost_learners::weights::save_stacks(&[&self.mlp], path)
+    fn optimiser_state(&self) -> imost_core::Result<Option<OptimiserState>> {
+        Ok(Some(OptimiserState { moments: self.optimiser.moments(), steps: self.optimiser.steps() }))
     }
 
-    fn load(&mut self, path: &Path) -> imost_core::Result<()> {
-        imost_learners::weights::load_stacks(&mut [&mut self.mlp], path)
-    }
-
-    fn save_checkpoint(&self, path: &Path) -> imost_core::Result<()> {
-        crate::adam::save_checkpoint(&[&self.mlp], &self.optimiser, path)
-    }
-
-    fn load_checkpoint(&mut self, path: &Path) -> imost_core::Result<()> {
-        crate::adam::load_checkpoint(&mut [&mut self.mlp], &mut self.optimiser, path)
+    fn restore_optimiser(&mut self, state: OptimiserState) -> imost_core::Result<()> {
+        self.optimiser.restore(&state.moments, state.steps)
     }
 }

@@ -1,13 +1,11 @@
 //! Both learners on libtorch: linear stacks in a `VarStore`, torch's Adam.
 
-use std::path::Path;
-
 use imost_core::init::LinearInit;
-use imost_core::{FeatureMap, ImageNode, Label, Learner, ScoreMap, TrainReport};
+use imost_core::{FeatureMap, ImageNode, Label, TrainReport};
 use imost_learners::batch::{PixelBatch, check_loss, infer_chunked};
 use imost_learners::imost_vae::{LOGVAR_LIMIT, STACKS, draw_eps};
-use imost_learners::weights::{NamedTensor, WeightStack, load_stacks, save_stacks};
-use imost_learners::{BackendName, ImostVaeConfig, LearnerSpec, WvnMlpConfig, adam, wvn_mlp};
+use imost_learners::weights::{NamedTensor, WeightStack};
+use imost_learners::{BackendName, ImostVaeConfig, LearnerSpec, Network, WvnMlpConfig, adam, wvn_mlp};
 use rand::RngCore;
 use tch::nn::{self, OptimizerConfig};
 use tch::{Device, Kind, Tensor};
@@ -131,20 +129,10 @@ impl WvnMlp {
         let reco = row_mean(&(out.narrow(1, 1, self.inputs as i64) - x).square());
         (trav, reco)
     }
-
-    fn infer(&self, features: &FeatureMap) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
-        infer_chunked(features, self.inputs, |rows, n| {
-            tch::no_grad(|| {
-                let x = matrix(rows, n, self.inputs);
-                let (trav, reco) = self.split(&self.mlp.forward(&x), &x);
-                Ok((host(&trav)?, host(&reco)?))
-            })
-        })
-    }
 }
 
-impl Learner for WvnMlp {
-    fn train_step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> imost_core::Result<TrainReport> {
+impl Network for WvnMlp {
+    fn step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> imost_core::Result<TrainReport> {
         let d = self.inputs;
         let pixels = PixelBatch::draw(batch, d, self.config.pixels_per_node, rng)?;
         let rows = pixels.rows();
@@ -167,22 +155,22 @@ impl Learner for WvnMlp {
         })
     }
 
-    fn predict(&self, features: &FeatureMap) -> imost_core::Result<ScoreMap> {
-        let (trav, _) = self.infer(features)?;
-        ScoreMap::new(features.width(), features.height(), trav)
+    fn infer(&self, features: &FeatureMap) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
+        infer_chunked(features, self.inputs, |rows, n| {
+            tch::no_grad(|| {
+                let x = matrix(rows, n, self.inputs);
+                let (trav, reco) = self.split(&self.mlp.forward(&x), &x);
+                Ok((host(&trav)?, host(&reco)?))
+            })
+        })
     }
 
-    fn reconstruction_error(&self, features: &FeatureMap) -> imost_core::Result<ScoreMap> {
-        let (_, reco) = self.infer(features)?;
-        ScoreMap::new(features.width(), features.height(), reco)
+    fn stacks(&self) -> Vec<&dyn WeightStack> {
+        vec![&self.mlp]
     }
 
-    fn save(&self, path: &Path) -> imost_core::Result<()> {
-        save_stacks(&[&self.mlp], path)
-    }
-
-    fn load(&mut self, path: &Path) -> imost_core::Result<()> {
-        load_stacks(&mut [&mut self.mlp], path)
+    fn stacks_mut(&mut self) -> Vec<&mut dyn WeightStack> {
+        vec![&mut self.mlp]
     }
 }
 
@@ -220,22 +208,10 @@ impl ImostVae {
         let l = self.config.latent as i64;
         (out.narrow(1, 0, l), out.narrow(1, l, l).clamp(-LOGVAR_LIMIT, LOGVAR_LIMIT))
     }
-
-    fn infer(&self, features: &FeatureMap) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
-        infer_chunked(features, self.inputs, |rows, n| {
-            tch::no_grad(|| {
-                let x = matrix(rows, n, self.inputs);
-                let (mu, _) = self.encode(&x);
-                let trav = self.head.forward(&mu).squeeze_dim(1).sigmoid();
-                let reco = row_mean(&(self.decoder.forward(&mu) - &x).square());
-                Ok((host(&trav)?, host(&reco)?))
-            })
-        })
-    }
 }
 
-impl Learner for ImostVae {
-    fn train_step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> imost_core::Result<TrainReport> {
+impl Network for ImostVae {
+    fn step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> imost_core::Result<TrainReport> {
         let (d, l) = (self.inputs, self.config.latent);
         let pixels = PixelBatch::draw(batch, d, self.config.pixels_per_node, rng)?;
         let rows = pixels.rows();
@@ -286,31 +262,34 @@ impl Learner for ImostVae {
         })
     }
 
-    fn predict(&self, features: &FeatureMap) -> imost_core::Result<ScoreMap> {
-        let (mut trav, reco) = self.infer(features)?;
-        self.config.gate_by_anomaly(&mut trav, &reco);
-        ScoreMap::new(features.width(), features.height(), trav)
+    fn infer(&self, features: &FeatureMap) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
+        infer_chunked(features, self.inputs, |rows, n| {
+            tch::no_grad(|| {
+                let x = matrix(rows, n, self.inputs);
+                let (mu, _) = self.encode(&x);
+                let trav = self.head.forward(&mu).squeeze_dim(1).sigmoid();
+                let reco = row_mean(&(self.decoder.forward(&mu) - &x).square());
+                Ok((host(&trav)?, host(&reco)?))
+            })
+        })
     }
 
-    fn reconstruction_error(&self, features: &FeatureMap) -> imost_core::Result<ScoreMap> {
-        let (_, reco) = self.infer(features)?;
-        ScoreMap::new(features.width(), features.height(), reco)
+    fn stacks(&self) -> Vec<&dyn WeightStack> {
+        vec![&self.encoder, &self.decoder, &self.head]
     }
 
-    fn save(&self, path: &Path) -> imost_core::Result<()> {
-        save_stacks(&[&self.encoder, &self.decoder, &self.head], path)
-    }
-
-    fn load(&mut self, path: &Path) -> imost_core::Result<()> {
-        load_stacks(&mut [&mut self.encoder, &mut self.decoder, &mut self.head], path)
+    fn stacks_mut(&mut self) -> Vec<&mut dyn WeightStack> {
+        vec![&mut self.encoder, &mut self.decoder, &mut self.head]
     }
 }
 
-fn build(spec: &LearnerSpec, inputs: usize, seed: u64) -> imost_core::Result<Box<dyn Learner>> {
-    Ok(match spec {
-        LearnerSpec::WvnMlp(config) => Box::new(WvnMlp::new(config.clone(), inputs, seed)?),
-        LearnerSpec::ImostVae(config) => Box::new(ImostVae::new(config.clone(), inputs, seed)?),
-    })
+fn build(spec: &LearnerSpec, inputs: usize, seed: u64) -> imost_core::Result<Box<dyn imost_core::Learner>> {
+    imost_learners::build_learner(
+        BackendName::Tch,
+        spec,
+        |c| WvnMlp::new(c.clone(), inputs, seed),
+        |c| ImostVae::new(c.clone(), inputs, seed),
+    )
 }
 
 imost_learners::register_backend!(BackendName::Tch, build);

@@ -1,0 +1,153 @@
+//! The one learner shell. A backend implements [`Network`] for each learner: its
+//! maths (one optimisation step, one forward pass) and access to its weights and
+//! optimiser state. [`NetworkLearner`] turns any network into a [`Learner`], so the
+//! prediction with its anomaly gate, the reconstruction error, the weights file and the
+//! checkpoint are written once for every backend.
+
+use std::fmt;
+use std::path::Path;
+
+use imost_core::{Error, FeatureMap, ImageNode, Learner, Result, ScoreMap, TrainReport};
+use rand::RngCore;
+
+use crate::weights::{NamedTensor, WeightStack};
+use crate::{BackendName, ImostVaeConfig, LearnerSpec, WvnMlpConfig};
+
+/// The optimiser's state as a checkpoint keeps it: Adam's moments (named by
+/// [`crate::adam::moment_name`], variables in the order of the stacks' tensors) and the
+/// number of steps taken.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OptimiserState {
+    pub moments: Vec<NamedTensor>,
+    pub steps: u64,
+}
+
+/// A learner's network on one backend.
+pub trait Network: Send {
+    /// One optimiser update on `batch`; `rng` draws the pixels and any noise.
+    fn step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> Result<TrainReport>;
+
+    /// Per pixel of `features` (row-major): the traversability in [0, 1] and the
+    /// reconstruction error (≥ 0).
+    fn infer(&self, features: &FeatureMap) -> Result<(Vec<f32>, Vec<f32>)>;
+
+    /// The weight stacks, in the order the weights file holds them.
+    fn stacks(&self) -> Vec<&dyn WeightStack>;
+
+    /// The same stacks, to load into.
+    fn stacks_mut(&mut self) -> Vec<&mut dyn WeightStack>;
+
+    /// The optimiser's state, or `None` where this backend cannot export it (its
+    /// learners then refuse to checkpoint, saying so).
+    fn optimiser_state(&self) -> Result<Option<OptimiserState>> {
+        Ok(None)
+    }
+
+    /// Restores a state of the shapes [`optimiser_state`](Self::optimiser_state) gives.
+    fn restore_optimiser(&mut self, state: OptimiserState) -> Result<()> {
+        let _ = state;
+        Err(Error::InvalidInput("this network has no optimiser state to restore".into()))
+    }
+}
+
+/// Scales each traversability p by exp(−r / scale), r the pixel's reconstruction error:
+/// features unlike any traversable ground seen are not called traversable (the anomaly-
+/// aware prediction of `imost_vae`'s `anomaly_scale`). A scale of 0 leaves p as it is.
+pub fn gate_by_anomaly(scale: f32, traversability: &mut [f32], reconstruction: &[f32]) {
+    if scale > 0.0 {
+        for (p, r) in traversability.iter_mut().zip(reconstruction) {
+            *p *= (-r / scale).exp();
+        }
+    }
+}
+
+/// Any [`Network`] as a [`Learner`].
+pub struct NetworkLearner<N> {
+    network: N,
+    backend: &'static str,
+    anomaly_scale: f32,
+}
+
+impl<N: Network> NetworkLearner<N> {
+    /// `network` on `backend` (named in errors), its predictions gated by
+    /// [`gate_by_anomaly`] with `anomaly_scale` (0: not gated).
+    pub fn new(network: N, backend: &'static str, anomaly_scale: f32) -> Self {
+        Self { network, backend, anomaly_scale }
+    }
+
+    /// The network inside.
+    pub fn network(&self) -> &N {
+        &self.network
+    }
+
+    fn optimiser(&self) -> Result<OptimiserState> {
+        self.network.optimiser_state()?.ok_or_else(|| {
+            Error::InvalidInput(format!(
+                "the {} backend cannot checkpoint its optimiser (its state stays inside the library); native, candle and burn can",
+                self.backend
+            ))
+        })
+    }
+}
+
+impl<N> fmt::Debug for NetworkLearner<N> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("NetworkLearner")
+            .field("network", &std::any::type_name::<N>())
+            .field("backend", &self.backend)
+            .field("anomaly_scale", &self.anomaly_scale)
+            .finish()
+    }
+}
+
+impl<N: Network> Learner for NetworkLearner<N> {
+    fn train_step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> Result<TrainReport> {
+        self.network.step(batch, rng)
+    }
+
+    fn predict(&self, features: &FeatureMap) -> Result<ScoreMap> {
+        let (mut traversability, reconstruction) = self.network.infer(features)?;
+        gate_by_anomaly(self.anomaly_scale, &mut traversability, &reconstruction);
+        ScoreMap::new(features.width(), features.height(), traversability)
+    }
+
+    fn reconstruction_error(&self, features: &FeatureMap) -> Result<ScoreMap> {
+        let (_, reconstruction) = self.network.infer(features)?;
+        ScoreMap::new(features.width(), features.height(), reconstruction)
+    }
+
+    fn save(&self, path: &Path) -> Result<()> {
+        crate::weights::save_stacks(&self.network.stacks(), path)
+    }
+
+    fn load(&mut self, path: &Path) -> Result<()> {
+        crate::weights::load_stacks(&mut self.network.stacks_mut(), path)
+    }
+
+    fn save_checkpoint(&self, path: &Path) -> Result<()> {
+        let OptimiserState { moments, steps } = self.optimiser()?;
+        crate::adam::save_checkpoint(&self.network.stacks(), moments, steps, path)
+    }
+
+    fn load_checkpoint(&mut self, path: &Path) -> Result<()> {
+        let expected = self.optimiser()?.moments;
+        let (moments, steps) = crate::adam::load_checkpoint(&mut self.network.stacks_mut(), &expected, path)?;
+        self.network.restore_optimiser(OptimiserState { moments, steps })
+    }
+}
+
+/// The learner `spec` asks for, on `backend`, from that backend's constructors of its
+/// two networks: what every backend's registered builder does.
+pub fn build_learner<W: Network + 'static, V: Network + 'static>(
+    backend: BackendName,
+    spec: &LearnerSpec,
+    wvn_mlp: impl FnOnce(&WvnMlpConfig) -> Result<W>,
+    imost_vae: impl FnOnce(&ImostVaeConfig) -> Result<V>,
+) -> Result<Box<dyn Learner>> {
+    Ok(match spec {
+        LearnerSpec::WvnMlp(config) => Box::new(NetworkLearner::new(wvn_mlp(config)?, backend.as_str(), 0.0)),
+        LearnerSpec::ImostVae(config) => {
+            Box::new(NetworkLearner::new(imost_vae(config)?, backend.as_str(), config.anomaly_scale))
+        }
+    })
+}

@@ -130,23 +130,13 @@ pub fn weights_round_trip(spec: &LearnerSpec) {
 }
 
 /// A checkpoint after some steps, loaded into a differently seeded model, goes on bit
-/// for bit as the uninterrupted model does (weights, Adam's moments and step count); a
-/// backend that cannot export its optimiser refuses both ways, naming itself.
+/// for bit as the uninterrupted model does (weights, Adam's moments and step count).
 pub fn checkpoint_round_trip(spec: &LearnerSpec) {
     let who = name(spec);
     let (_, mut trained) = train(spec, 1, 12);
     let dir = tempfile_dir();
     let path = dir.join("checkpoint.safetensors");
     let mut fresh = build(spec, CHANNELS, 2);
-    if !checkpoints(spec.backend()) {
-        for message in [
-            trained.save_checkpoint(&path).expect_err("no optimiser state").to_string(),
-            fresh.load_checkpoint(&path).expect_err("no optimiser state").to_string(),
-        ] {
-            assert!(message.contains(spec.backend().as_str()) && message.contains("checkpoint"), "{who}: {message}");
-        }
-        return;
-    }
     trained.save_checkpoint(&path).expect("save a checkpoint");
     fresh.load_checkpoint(&path).expect("load the checkpoint");
     let nodes: Vec<ImageNode> = (0..6).map(|id| toy_node(id, CHANNELS)).collect();
@@ -163,11 +153,6 @@ pub fn checkpoint_round_trip(spec: &LearnerSpec) {
     let message = wider.load_checkpoint(&path).expect_err("another shape must be refused").to_string();
     assert!(message.contains("expected") && message.contains("found"), "{who}: {message}");
     let _ = std::fs::remove_dir_all(&dir);
-}
-
-/// Whether `backend` exports its optimiser's state (tch's Adam keeps it inside libtorch).
-fn checkpoints(backend: BackendName) -> bool {
-    backend != BackendName::Tch
 }
 
 /// NaN features and wrong widths are errors, at inference and in training.

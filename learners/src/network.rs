@@ -83,7 +83,7 @@ impl<N: Network> NetworkLearner<N> {
     fn optimiser(&self) -> Result<OptimiserState> {
         self.network.optimiser_state()?.ok_or_else(|| {
             Error::InvalidInput(format!(
-                "the {} backend cannot checkpoint its optimiser (its state stays inside the library); native, candle and burn can",
+                "the {} backend cannot checkpoint its optimiser: its network exports no optimiser state",
                 self.backend
             ))
         })
@@ -150,4 +150,48 @@ pub fn build_learner<W: Network + 'static, V: Network + 'static>(
             Box::new(NetworkLearner::new(imost_vae(config)?, backend.as_str(), config.anomaly_scale))
         }
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A network of one constant score, with no optimiser state to export.
+    struct Constant;
+
+    impl Network for Constant {
+        fn step(&mut self, _: &[&ImageNode], _: &mut dyn RngCore) -> Result<TrainReport> {
+            Ok(TrainReport { loss: 0.0, terms: Vec::new(), node_losses: Vec::new() })
+        }
+
+        fn infer(&self, features: &FeatureMap) -> Result<(Vec<f32>, Vec<f32>)> {
+            let n = features.width() * features.height();
+            Ok((vec![0.8; n], vec![2.0; n]))
+        }
+
+        fn stacks(&self) -> Vec<&dyn WeightStack> {
+            Vec::new()
+        }
+
+        fn stacks_mut(&mut self) -> Vec<&mut dyn WeightStack> {
+            Vec::new()
+        }
+    }
+
+    #[test]
+    fn the_gate_scales_by_the_reconstruction_and_a_network_without_state_refuses_to_checkpoint() {
+        let features = FeatureMap::zeros(1, 1, 2);
+        let plain = NetworkLearner::new(Constant, "constant", 0.0);
+        assert_eq!(plain.predict(&features).unwrap().values(), &[0.8, 0.8]);
+        assert_eq!(plain.reconstruction_error(&features).unwrap().values(), &[2.0, 2.0]);
+        let gated = NetworkLearner::new(Constant, "constant", 2.0);
+        let expected = 0.8 * (-1.0f32).exp();
+        assert!(gated.predict(&features).unwrap().values().iter().all(|p| (p - expected).abs() < 1e-6));
+        let path = std::env::temp_dir().join(format!("imost-network-{}.safetensors", std::process::id()));
+        let message = plain.save_checkpoint(&path).unwrap_err().to_string();
+        assert!(message.contains("the constant backend cannot checkpoint"), "{message}");
+        assert!(!path.exists(), "a refused checkpoint writes nothing");
+        let mut learner = NetworkLearner::new(Constant, "constant", 0.0);
+        assert!(learner.load_checkpoint(&path).unwrap_err().to_string().contains("cannot checkpoint"));
+    }
 }

@@ -1,13 +1,14 @@
-//! Both learners on libtorch: linear stacks in a `VarStore`, torch's Adam.
+//! Both learners on libtorch: linear stacks in a `VarStore`, and torch's Adam update
+//! written over their tensors so its state can be checkpointed.
 
 use imost_core::init::LinearInit;
 use imost_core::{FeatureMap, ImageNode, Label, TrainReport};
 use imost_learners::batch::{PixelBatch, check_loss, infer_chunked};
 use imost_learners::imost_vae::{LOGVAR_LIMIT, STACKS, draw_eps};
 use imost_learners::weights::{NamedTensor, WeightStack};
-use imost_learners::{BackendName, ImostVaeConfig, LearnerSpec, Network, WvnMlpConfig, adam, wvn_mlp};
+use imost_learners::{BackendName, ImostVaeConfig, LearnerSpec, Network, OptimiserState, WvnMlpConfig, adam, wvn_mlp};
 use rand::RngCore;
-use tch::nn::{self, OptimizerConfig};
+use tch::nn;
 use tch::{Device, Kind, Tensor};
 
 fn backend_error(e: tch::TchError) -> imost_core::Error {
@@ -87,11 +88,77 @@ impl WeightStack for Mlp {
     }
 }
 
-/// Torch's Adam with the shared constants.
-fn optimiser(vs: &nn::VarStore, learning_rate: f64) -> imost_core::Result<nn::Optimizer> {
-    nn::Adam { beta1: adam::BETA1, beta2: adam::BETA2, wd: 0.0, eps: adam::EPSILON, amsgrad: false }
-        .build(vs, learning_rate)
-        .map_err(backend_error)
+/// Adam over the stacks' parameters, in their order, with its state in reach (torch's own
+/// keeps it inside libtorch): the update of torch's Adam without weight decay
+/// (θ −= lr/(1 − β₁ᵗ) · m / (√v / √(1 − β₂ᵗ) + ε)), plus the moments and step count a
+/// checkpoint saves and a resumed run restores.
+struct Adam {
+    /// Shallow clones of the parameters: updating them updates the stacks.
+    parameters: Vec<Tensor>,
+    moments: Vec<(Tensor, Tensor)>,
+    steps: u64,
+    learning_rate: f64,
+}
+
+impl Adam {
+    fn new(stacks: &[&Mlp], learning_rate: f64) -> Self {
+        let parameters: Vec<Tensor> = stacks
+            .iter()
+            .flat_map(|m| m.layers.iter().flat_map(|(w, b)| [w.shallow_clone(), b.shallow_clone()]))
+            .collect();
+        let moments = parameters.iter().map(|p| (p.zeros_like(), p.zeros_like())).collect();
+        Self { parameters, moments, steps: 0, learning_rate }
+    }
+
+    /// Back-propagates `loss` and applies one update.
+    fn backward_step(&mut self, loss: &Tensor) {
+        for p in &mut self.parameters {
+            p.zero_grad();
+        }
+        loss.backward();
+        self.steps += 1;
+        let t = self.steps as i32;
+        let (correction1, correction2) = (1.0 - adam::BETA1.powi(t), 1.0 - adam::BETA2.powi(t));
+        tch::no_grad(|| {
+            for (p, (m, v)) in self.parameters.iter_mut().zip(&mut self.moments) {
+                let g = p.grad();
+                if !g.defined() {
+                    continue;
+                }
+                *m = &*m * adam::BETA1 + &g * (1.0 - adam::BETA1);
+                *v = &*v * adam::BETA2 + g.square() * (1.0 - adam::BETA2);
+                let denominator = v.sqrt() / correction2.sqrt() + adam::EPSILON;
+                let update = &*m / denominator * (self.learning_rate / correction1);
+                let _ = p.f_sub_(&update);
+            }
+        });
+    }
+
+    fn state(&self) -> imost_core::Result<OptimiserState> {
+        let mut moments = Vec::new();
+        for (i, (m, v)) in self.moments.iter().enumerate() {
+            for (kind, tensor) in [("m", m), ("v", v)] {
+                let shape = tensor.size().iter().map(|&d| d as usize).collect();
+                moments.push(NamedTensor { name: adam::moment_name(kind, i), shape, values: host(tensor)? });
+            }
+        }
+        Ok(OptimiserState { moments, steps: self.steps })
+    }
+
+    fn restore(&mut self, state: OptimiserState) -> imost_core::Result<()> {
+        for (i, (m, v)) in self.moments.iter_mut().enumerate() {
+            for (kind, tensor) in [("m", m), ("v", v)] {
+                let name = adam::moment_name(kind, i);
+                let Some(t) = state.moments.iter().find(|t| t.name == name) else {
+                    return Err(imost_core::Error::InvalidInput(format!("the checkpoint has no `{name}`")));
+                };
+                let shape: Vec<i64> = t.shape.iter().map(|&d| d as i64).collect();
+                *tensor = Tensor::from_slice(&t.values).view(shape.as_slice());
+            }
+        }
+        self.steps = state.steps;
+        Ok(())
+    }
 }
 
 /// Mean over columns, one value per row.
@@ -106,7 +173,7 @@ pub struct WvnMlp {
     // Owns the variables the optimiser updates.
     _vs: nn::VarStore,
     mlp: Mlp,
-    optimiser: nn::Optimizer,
+    optimiser: Adam,
 }
 
 impl std::fmt::Debug for WvnMlp {
@@ -119,7 +186,7 @@ impl WvnMlp {
     pub fn new(config: WvnMlpConfig, inputs: usize, seed: u64) -> imost_core::Result<Self> {
         let vs = nn::VarStore::new(Device::Cpu);
         let mlp = Mlp::new(wvn_mlp::STACK, &config.initial_weights(inputs, seed), &vs.root());
-        let optimiser = optimiser(&vs, config.learning_rate)?;
+        let optimiser = Adam::new(&[&mlp], config.learning_rate);
         Ok(Self { config, inputs, _vs: vs, mlp, optimiser })
     }
 
@@ -172,6 +239,14 @@ impl Network for WvnMlp {
     fn stacks_mut(&mut self) -> Vec<&mut dyn WeightStack> {
         vec![&mut self.mlp]
     }
+
+    fn optimiser_state(&self) -> imost_core::Result<Option<OptimiserState>> {
+        Ok(Some(self.optimiser.state()?))
+    }
+
+    fn restore_optimiser(&mut self, state: OptimiserState) -> imost_core::Result<()> {
+        self.optimiser.restore(state)
+    }
 }
 
 /// The IMOST VAE learner on libtorch.
@@ -182,7 +257,7 @@ pub struct ImostVae {
     encoder: Mlp,
     decoder: Mlp,
     head: Mlp,
-    optimiser: nn::Optimizer,
+    optimiser: Adam,
 }
 
 impl std::fmt::Debug for ImostVae {
@@ -199,7 +274,7 @@ impl ImostVae {
         let encoder = Mlp::new(STACKS[0], &encoder, &root);
         let decoder = Mlp::new(STACKS[1], &decoder, &root);
         let head = Mlp::new(STACKS[2], &head, &root);
-        let optimiser = optimiser(&vs, config.learning_rate)?;
+        let optimiser = Adam::new(&[&encoder, &decoder, &head], config.learning_rate);
         Ok(Self { config, inputs, _vs: vs, encoder, decoder, head, optimiser })
     }
 
@@ -280,6 +355,14 @@ impl Network for ImostVae {
 
     fn stacks_mut(&mut self) -> Vec<&mut dyn WeightStack> {
         vec![&mut self.encoder, &mut self.decoder, &mut self.head]
+    }
+
+    fn optimiser_state(&self) -> imost_core::Result<Option<OptimiserState>> {
+        Ok(Some(self.optimiser.state()?))
+    }
+
+    fn restore_optimiser(&mut self, state: OptimiserState) -> imost_core::Result<()> {
+        self.optimiser.restore(state)
     }
 }
 

@@ -4,8 +4,7 @@ use std::collections::VecDeque;
 
 use imost_core::config::{BuildContext, MemoryConfig};
 use imost_core::error::require_at_least;
-use imost_core::{ClusterSummary, ConfigError, ImageNode, Memory, MemoryEvent, NodeId};
-use rand::RngCore;
+use imost_core::{ConfigError, ImageNode, Memory, MemoryEvent};
 
 use crate::idm::{Idm, IdmConfig};
 
@@ -87,29 +86,9 @@ impl Memory for Fifo {
         events
     }
 
-    fn sample(&self, count: usize, rng: &mut dyn RngCore) -> Vec<&ImageNode> {
-        crate::sample_uniform(self.nodes.iter(), count, rng)
-    }
-
-    fn report_losses(&mut self, _: &[(NodeId, f32)]) {}
-
-    fn len(&self) -> usize {
-        self.nodes.len()
-    }
-
-    fn clusters(&self) -> Vec<ClusterSummary> {
-        vec![ClusterSummary::of(0, self.nodes.iter())]
-    }
-
-    /// The FIFO's own nodes; a `match_idm` shadow is bookkeeping for the comparison and
-    /// is not counted.
-    fn memory_bytes(&self) -> usize {
-        self.nodes.iter().map(ImageNode::bytes).sum()
-    }
-
-    fn sampling_distribution(&self) -> Vec<(NodeId, f64)> {
-        crate::uniform_distribution(self.nodes.iter())
-    }
+    // memory_bytes counts the FIFO's own nodes: a `match_idm` shadow is bookkeeping for
+    // the comparison, not memory the learner draws from.
+    crate::uniform_single_cluster!(nodes);
 
     fn save(&self, path: &std::path::Path) -> imost_core::Result<()> {
         crate::save_state(path, "fifo", self)

@@ -63,6 +63,45 @@ pub fn sample_uniform<'a>(
     (0..count).map(|_| all[rng.random_range(0..len)]).collect()
 }
 
+/// The methods every single-cluster memory that samples uniformly shares (FIFO,
+/// WVN's, reservoir): `sample`, `report_losses`, `len`, `clusters`, `memory_bytes` and
+/// `sampling_distribution` over the node collection in field `$nodes` (anything whose
+/// `iter()` gives `&ImageNode`, a `Vec` or a `VecDeque`), all in cluster 0. Invoke it
+/// inside `impl Memory for …`, beside the policy's own `insert`, `save` and `load`.
+#[macro_export]
+macro_rules! uniform_single_cluster {
+    ($nodes:ident) => {
+        fn sample(&self, count: usize, rng: &mut dyn $crate::__private::RngCore) -> Vec<&$crate::__private::ImageNode> {
+            $crate::sample_uniform(self.$nodes.iter(), count, rng)
+        }
+
+        fn report_losses(&mut self, _: &[($crate::__private::NodeId, f32)]) {}
+
+        fn len(&self) -> usize {
+            self.$nodes.len()
+        }
+
+        fn clusters(&self) -> Vec<$crate::__private::ClusterSummary> {
+            vec![$crate::__private::ClusterSummary::of(0, self.$nodes.iter())]
+        }
+
+        fn memory_bytes(&self) -> usize {
+            self.$nodes.iter().map($crate::__private::ImageNode::bytes).sum()
+        }
+
+        fn sampling_distribution(&self) -> Vec<($crate::__private::NodeId, f64)> {
+            $crate::uniform_distribution(self.$nodes.iter())
+        }
+    };
+}
+
+/// Paths [`uniform_single_cluster!`] expands to, so a memory crate needs no more imports.
+#[doc(hidden)]
+pub mod __private {
+    pub use imost_core::{ClusterSummary, ImageNode, NodeId};
+    pub use rand::RngCore;
+}
+
 #[cfg(test)]
 pub(crate) mod testing {
     use imost_core::node::{NodeStats, PixelSamples};

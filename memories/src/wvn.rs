@@ -3,8 +3,7 @@
 
 use imost_core::config::{BuildContext, MemoryConfig};
 use imost_core::error::require_positive;
-use imost_core::{ClusterSummary, ConfigError, ImageNode, Memory, MemoryEvent, NodeId};
-use rand::RngCore;
+use imost_core::{ConfigError, ImageNode, Memory, MemoryEvent};
 
 /// `kind = "wvn_unbounded"`.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
@@ -60,27 +59,7 @@ impl Memory for WvnUnbounded {
         vec![event]
     }
 
-    fn sample(&self, count: usize, rng: &mut dyn RngCore) -> Vec<&ImageNode> {
-        crate::sample_uniform(self.nodes.iter(), count, rng)
-    }
-
-    fn report_losses(&mut self, _: &[(NodeId, f32)]) {}
-
-    fn len(&self) -> usize {
-        self.nodes.len()
-    }
-
-    fn clusters(&self) -> Vec<ClusterSummary> {
-        vec![ClusterSummary::of(0, self.nodes.iter())]
-    }
-
-    fn memory_bytes(&self) -> usize {
-        self.nodes.iter().map(ImageNode::bytes).sum()
-    }
-
-    fn sampling_distribution(&self) -> Vec<(NodeId, f64)> {
-        crate::uniform_distribution(self.nodes.iter())
-    }
+    crate::uniform_single_cluster!(nodes);
 
     fn save(&self, path: &std::path::Path) -> imost_core::Result<()> {
         crate::save_state(path, "wvn_unbounded", self)

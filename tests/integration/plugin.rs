@@ -18,7 +18,6 @@ edition.workspace = true
 [dependencies]
 imost-core.workspace = true
 imost-memories.workspace = true
-rand.workspace = true
 serde.workspace = true
 typetag.workspace = true
 "#;
@@ -26,7 +25,7 @@ typetag.workspace = true
 const CRATE_SOURCE: &str = r#"//! `kind = "every_other"`: keeps every second node offered, the newest `capacity` of them.
 
 use imost_core::config::{BuildContext, MemoryConfig};
-use imost_core::{ClusterSummary, ConfigError, ImageNode, Memory, MemoryEvent, NodeId, Result};
+use imost_core::{ConfigError, ImageNode, Memory, MemoryEvent, Result};
 
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -70,27 +69,7 @@ impl Memory for EveryOther {
         events
     }
 
-    fn sample(&self, count: usize, rng: &mut dyn rand::RngCore) -> Vec<&ImageNode> {
-        imost_memories::sample_uniform(self.nodes.iter(), count, rng)
-    }
-
-    fn report_losses(&mut self, _: &[(NodeId, f32)]) {}
-
-    fn len(&self) -> usize {
-        self.nodes.len()
-    }
-
-    fn clusters(&self) -> Vec<ClusterSummary> {
-        vec![ClusterSummary::of(0, self.nodes.iter())]
-    }
-
-    fn memory_bytes(&self) -> usize {
-        self.nodes.iter().map(ImageNode::bytes).sum()
-    }
-
-    fn sampling_distribution(&self) -> Vec<(NodeId, f64)> {
-        imost_memories::uniform_distribution(self.nodes.iter())
-    }
+    imost_memories::uniform_single_cluster!(nodes);
 
     fn save(&self, path: &std::path::Path) -> Result<()> {
         imost_memories::save_state(path, "every_other", self)

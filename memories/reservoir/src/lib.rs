@@ -2,8 +2,8 @@
 //! algorithm R), sampled uniformly. The worked example of a memory policy in its own crate.
 
 use imost_core::config::{BuildContext, MemoryConfig};
-use imost_core::{ClusterSummary, ConfigError, ImageNode, Memory, MemoryEvent, NodeId, Result, init::rng_for};
-use rand::{Rng, RngCore};
+use imost_core::{ConfigError, ImageNode, Memory, MemoryEvent, Result, init::rng_for};
+use rand::Rng;
 
 /// `kind = "reservoir"`.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
@@ -58,27 +58,7 @@ impl Memory for Reservoir {
         }
     }
 
-    fn sample(&self, count: usize, rng: &mut dyn RngCore) -> Vec<&ImageNode> {
-        imost_memories::sample_uniform(self.nodes.iter(), count, rng)
-    }
-
-    fn report_losses(&mut self, _: &[(NodeId, f32)]) {}
-
-    fn len(&self) -> usize {
-        self.nodes.len()
-    }
-
-    fn clusters(&self) -> Vec<ClusterSummary> {
-        vec![ClusterSummary::of(0, self.nodes.iter())]
-    }
-
-    fn memory_bytes(&self) -> usize {
-        self.nodes.iter().map(ImageNode::bytes).sum()
-    }
-
-    fn sampling_distribution(&self) -> Vec<(NodeId, f64)> {
-        imost_memories::uniform_distribution(self.nodes.iter())
-    }
+    imost_memories::uniform_single_cluster!(nodes);
 
     fn save(&self, path: &std::path::Path) -> Result<()> {
         imost_memories::save_state(path, "reservoir", self)

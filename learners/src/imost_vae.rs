@@ -104,11 +104,6 @@ impl ImostVaeConfig {
         ]
     }
 
-    /// Applies the anomaly-aware prediction (see `anomaly_scale`) in place; a no-op when off.
-    pub fn gate_by_anomaly(&self, traversability: &mut [f32], reconstruction: &[f32]) {
-        crate::network::gate_by_anomaly(self.anomaly_scale, traversability, reconstruction);
-    }
-
     /// Per-row weights of the BCE: 1 for labelled rows, `unknown_weight` for unknown ones.
     pub fn bce_weights(&self, labels: &[Label]) -> Vec<f32> {
         labels.iter().map(|&l| if l == Label::Unknown { self.unknown_weight } else { 1.0 }).collect()
@@ -141,6 +136,7 @@ impl LearnerConfig for ImostVaeConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::network::gate_by_anomaly;
 
     #[test]
     fn config_errors_name_their_key() {
@@ -154,9 +150,9 @@ mod tests {
     #[test]
     fn the_anomaly_gate_only_lowers_poorly_reconstructed_pixels() {
         let mut p = vec![0.9, 0.9];
-        ImostVaeConfig::default().gate_by_anomaly(&mut p, &[0.0, 5.0]);
+        gate_by_anomaly(ImostVaeConfig::default().anomaly_scale, &mut p, &[0.0, 5.0]);
         assert_eq!(p, vec![0.9, 0.9], "off by default");
-        ImostVaeConfig { anomaly_scale: 1.0, ..Default::default() }.gate_by_anomaly(&mut p, &[0.0, 5.0]);
+        gate_by_anomaly(ImostVaeConfig { anomaly_scale: 1.0, ..Default::default() }.anomaly_scale, &mut p, &[0.0, 5.0]);
         assert_eq!(p[0], 0.9);
         assert!((p[1] - 0.9 * (-5.0f32).exp()).abs() < 1e-7);
     }

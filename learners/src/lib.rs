@@ -95,7 +95,8 @@ pub struct BackendEntry {
 
 inventory::collect!(BackendEntry);
 
-/// Registers a backend's builder; the crate must be linked (a `pub use` in the binary).
+/// Registers a backend's builder; the crate must be linked (the `imost` binary's
+/// `build.rs` links every path dependency).
 #[macro_export]
 macro_rules! register_backend {
     ($name:expr, $build:expr) => {

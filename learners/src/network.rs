@@ -75,11 +75,6 @@ impl<N: Network> NetworkLearner<N> {
         Self { network, backend, anomaly_scale }
     }
 
-    /// The network inside.
-    pub fn network(&self) -> &N {
-        &self.network
-    }
-
     fn optimiser(&self) -> Result<OptimiserState> {
         self.network.optimiser_state()?.ok_or_else(|| {
             Error::InvalidInput(format!(

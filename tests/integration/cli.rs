@@ -334,15 +334,7 @@ fn both_real_bags_import_into_walks_that_run() {
 
     for walk in [&t265, &road] {
         let out = dir.path().join("run");
-        let output = imost(&[
-            "run",
-            repo_file("configs/wvn-fifo.toml").to_str().unwrap(),
-            "--walk",
-            walk.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--quiet",
-        ]);
+        let output = run_with(repo_file("configs/wvn-fifo.toml").to_str().unwrap(), walk, &out);
         assert!(output.status.success(), "{}: {}", walk.display(), stderr(&output));
         assert!(out.join("metrics.json").is_file());
     }

@@ -111,7 +111,7 @@ impl Adam {
     }
 
     /// Back-propagates `loss` and applies one update.
-    fn backward_step(&mut self, loss: &Tensor) {
+    fn backward_step(&mut self, loss: &Tensor) -> imost_core::Result<()> {
         for p in &mut self.parameters {
             p.zero_grad();
         }
@@ -129,9 +129,11 @@ impl Adam {
                 *v = &*v * adam::BETA2 + g.square() * (1.0 - adam::BETA2);
                 let denominator = v.sqrt() / correction2.sqrt() + adam::EPSILON;
                 let update = &*m / denominator * (self.learning_rate / correction1);
-                let _ = p.f_sub_(&update);
+                // In place; the returned tensor is `p` itself.
+                let _ = p.f_sub_(&update).map_err(backend_error)?;
             }
-        });
+            Ok(())
+        })
     }
 
     fn state(&self) -> imost_core::Result<OptimiserState> {
@@ -214,7 +216,7 @@ impl Network for WvnMlp {
             if positives == 0 { Tensor::from(0f32) } else { (reco * &target).sum(Kind::Float) / positives as f64 };
         let loss = &loss_trav * f64::from(self.config.w_trav) + &loss_reco * f64::from(self.config.w_reco);
         let loss_value = check_loss(scalar(&loss)?)?;
-        self.optimiser.backward_step(&loss);
+        self.optimiser.backward_step(&loss)?;
         Ok(TrainReport {
             loss: loss_value,
             terms: vec![("trav", scalar(&loss_trav)?), ("reco", scalar(&loss_reco)?)],
@@ -329,7 +331,7 @@ impl Network for ImostVae {
             + &kl * f64::from(self.config.w_kl);
         let loss_value = check_loss(scalar(&loss)?)?;
         let reco_values = host(&reco_rows)?;
-        self.optimiser.backward_step(&loss);
+        self.optimiser.backward_step(&loss)?;
         Ok(TrainReport {
             loss: loss_value,
             terms: vec![("reco", scalar(&loss_reco)?), ("trav", scalar(&loss_trav)?), ("kl", scalar(&kl)?)],

@@ -67,6 +67,10 @@ enum Command {
         /// Unlabelled pictures every run predicts and draws, beside the file's `look_at`.
         #[arg(long, value_name = "IMAGES", num_args = 1..)]
         look_at: Vec<PathBuf>,
+        /// The fetched texture folder (`cargo xtask fetch-textures`): a family's walks are
+        /// made of the fetched set. Give a results folder of its own (--out).
+        #[arg(long)]
+        textures: Option<PathBuf>,
     },
     /// Import a ROS1 bag or a ROS2 MCAP file into a walk: images undistorted, poses
     /// interpolated at image stamps, every frame `train` (see configs/import/).
@@ -125,7 +129,8 @@ enum Command {
         /// Multiplies the number of frames per scene.
         #[arg(long, default_value_t = 1.0)]
         frames_scale: f64,
-        /// A folder of extra textures and their materials.toml (`cargo xtask fetch-textures`).
+        /// A folder of extra textures and their materials.toml (`cargo xtask fetch-textures`);
+        /// a family's walk (`test-0`) is then made of the fetched set.
         #[arg(long)]
         textures: Option<PathBuf>,
         /// Also write a contact sheet (frames and ground truth per scene) to this PNG.
@@ -193,7 +198,7 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
             let options = RunOptions { out: out.clone(), quiet, checkpoint_every, resume, annotations_every, look_at };
             run_and_print(&parsed, &text, &walk, &options)
         }
-        Command::Ablate { ablation, out, jobs, full, quiet, look_at } => {
+        Command::Ablate { ablation, out, jobs, full, quiet, look_at, textures } => {
             let config = imost::ablation::AblationConfig::from_file(&ablation)?;
             let out = out.unwrap_or_else(|| {
                 PathBuf::from("results").join(if full { format!("{}-full", config.name) } else { config.name.clone() })
@@ -203,7 +208,7 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
                 Some(jobs) => jobs,
                 None => std::thread::available_parallelism().map_or(1, usize::from),
             };
-            let options = imost::ablation::AblationOptions { out: out.clone(), jobs, full, quiet, look_at };
+            let options = imost::ablation::AblationOptions { out: out.clone(), jobs, full, quiet, look_at, textures };
             let outcome = imost::ablation::ablate(&ablation, &options)?;
             print!("{}", outcome.summary.markdown());
             println!(
@@ -278,8 +283,11 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
         Command::Sim { walk, out, width, height, frames_scale, textures, contact_sheet } => {
             check_scale(frames_scale)?;
             let path = Path::new(&walk);
-            let plan =
-                if path.is_file() { imost::sim::WalkPlan::read(path)? } else { imost::sim::builtin_walk(&walk)? };
+            let plan = if path.is_file() {
+                imost::sim::WalkPlan::read(path)?
+            } else {
+                imost::sim::builtin_walk_with(&walk, texture_set_for(&walk, textures.as_deref())?)?
+            };
             let (w, h) = (width.unwrap_or(plan.camera.width), height.unwrap_or(plan.camera.height));
             let plan = plan.scaled(w, h, frames_scale);
             let started = std::time::Instant::now();
@@ -318,6 +326,18 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
             let options = RunOptions { quiet, ..RunOptions::quiet(out.join("run")) };
             run_and_print(&parsed, &text, &walk_dir, &options)
         }
+    }
+}
+
+/// The texture set a built-in walk is made of: the fetched one for a family's walk when
+/// `textures` is given (checked to hold it).
+fn texture_set_for(walk: &str, textures: Option<&Path>) -> anyhow::Result<imost::sim::TextureSet> {
+    match textures {
+        Some(dir) if imost::sim::family::family_walk_by_name(walk).is_some() => {
+            imost::sim::family::check_fetched_textures(dir)?;
+            Ok(imost::sim::TextureSet::Fetched)
+        }
+        _ => Ok(imost::sim::TextureSet::Builtin),
     }
 }
 

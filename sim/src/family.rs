@@ -25,6 +25,7 @@
 
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
+use std::path::Path;
 
 use imost_core::init::{SeededRng, rng_for};
 use imost_core::{Error, Result};
@@ -52,23 +53,81 @@ const TEST_FRAMES: usize = 24;
 const PROBE_FRAMES: usize = 16;
 const YARD_PROBE_FRAMES: usize = 24;
 
+/// Which textures a family's walks are made of.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum TextureSet {
+    /// The shipped photographs and procedural patterns (nothing to fetch).
+    #[default]
+    Builtin,
+    /// The fetched photographs (`cargo xtask fetch-textures`) wherever [`FETCHED`] has one
+    /// for a role, the built-in ones elsewhere; render with that folder (`--textures`).
+    Fetched,
+}
+
+/// The fetched textures (Debian's extremetuxracer-data) each family gives a role in the
+/// [`TextureSet::Fetched`] set: (role, validation, test). The families stay disjoint, and
+/// each look-alike keeps its twin's texture. Roles not listed keep their built-in one.
+pub const FETCHED: [(&str, &str, &str); 12] = [
+    ("lawn", "grass01", "grass02"),
+    ("hedge", "grass01", "grass02"),
+    ("pebbles", "pebbles01", "pebbles04"),
+    ("stones", "pebbles01", "pebbles04"),
+    ("paving", "pave01", "pave02"),
+    ("rim", "rock01", "rock02"),
+    ("floor", "floor01", "floor02"),
+    ("cabinet", "floor01", "floor02"),
+    ("wall", "rock03", "rock04"),
+    ("trail", "dirt01", "sand01"),
+    ("mud", "dirt01", "sand01"),
+    ("bank", "mud01", "rock05"),
+];
+
+/// Checks that `dir` holds every texture of [`FETCHED`], so that a walk made of the
+/// fetched set renders; the error names the first one missing.
+pub fn check_fetched_textures(dir: &Path) -> Result<()> {
+    for (_, validation, test) in FETCHED {
+        for name in [validation, test] {
+            let file = dir.join(format!("{name}.png"));
+            if !file.is_file() {
+                return Err(Error::InvalidInput(format!(
+                    "{} has no {name}.png, which the families' fetched texture set uses; fetch the set with \
+                     `cargo xtask fetch-textures` and give its folder (textures-fetched/etr)",
+                    dir.display()
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// The walk `name` when it names a family member (`validation-3`), else `None`.
 pub fn family_walk_by_name(name: &str) -> Option<Result<WalkPlan>> {
+    family_walk_by_name_with(name, TextureSet::Builtin)
+}
+
+/// [`family_walk_by_name`] made of `textures`.
+pub fn family_walk_by_name_with(name: &str, textures: TextureSet) -> Option<Result<WalkPlan>> {
     let (family, seed) = name.rsplit_once('-')?;
     if !FAMILIES.contains(&family) {
         return None;
     }
     Some(match seed.parse::<u32>() {
-        Ok(seed) => family_walk(family, seed),
+        Ok(seed) => family_walk_with(family, seed, textures),
         Err(_) => Err(Error::InvalidInput(format!("walk `{name}`: the seed after `{family}-` must be a whole number"))),
     })
 }
 
-/// Walk `seed` of `family`.
+/// Walk `seed` of `family`, of the built-in textures.
 pub fn family_walk(family: &str, seed: u32) -> Result<WalkPlan> {
+    family_walk_with(family, seed, TextureSet::Builtin)
+}
+
+/// Walk `seed` of `family`, made of `textures`. The texture set draws no random number:
+/// the walks of both sets share their layouts, colours, cameras and odometry.
+pub fn family_walk_with(family: &str, seed: u32, textures: TextureSet) -> Result<WalkPlan> {
     let palette = match family {
-        "validation" => Palette::Validation,
-        "test" => Palette::Test,
+        "validation" => Palette { family: Family::Validation, textures },
+        "test" => Palette { family: Family::Test, textures },
         _ => {
             return Err(Error::InvalidInput(format!(
                 "unknown walk family `{family}`; families: {}",
@@ -186,22 +245,41 @@ const fn role(
 
 /// Which of a role's two textures a family uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Palette {
+enum Family {
     Validation,
     Test,
 }
 
+/// A family's textures: its own side of each role, from `textures`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Palette {
+    family: Family,
+    textures: TextureSet,
+}
+
 impl Palette {
+    /// The texture and scale this palette gives `role`.
+    fn texture(self, role: &Role) -> (&'static str, f64) {
+        let (builtin, scale_m) = match self.family {
+            Family::Validation => role.validation,
+            Family::Test => role.test,
+        };
+        let fetched =
+            FETCHED.iter().find(|(name, _, _)| *name == role.name).filter(|_| self.textures == TextureSet::Fetched);
+        match (fetched, self.family) {
+            (Some((_, validation, _)), Family::Validation) => (validation, scale_m),
+            (Some((_, _, test)), Family::Test) => (test, scale_m),
+            (None, _) => (builtin, scale_m),
+        }
+    }
+
     /// Every role of `roles` as a material of this family, its colours varied per walk
     /// (brightness ±15 %, each channel ±7 %).
     fn materials(self, roles: &[Role], rng: &mut SeededRng) -> BTreeMap<String, MaterialSpec> {
         roles
             .iter()
             .map(|role| {
-                let (texture, scale_m) = match self {
-                    Self::Validation => role.validation,
-                    Self::Test => role.test,
-                };
+                let (texture, scale_m) = self.texture(role);
                 let brightness: f32 = rng.random_range(0.85..1.15);
                 let tint: [f32; 3] = std::array::from_fn(|_| rng.random_range(0.93..1.07));
                 let vary = |c: [f32; 3]| std::array::from_fn(|i| (c[i] * brightness * tint[i]).clamp(0.0, 1.0));
@@ -218,14 +296,16 @@ impl Palette {
     }
 }
 
-/// The texture `family` gives material `name` (for the disjointness test and reports).
-pub fn texture_of(family: &str, name: &str) -> Option<&'static str> {
+/// The texture `family` gives material `name` in `textures` (for the disjointness test
+/// and reports).
+pub fn texture_of(family: &str, name: &str, textures: TextureSet) -> Option<&'static str> {
     let role = ROLES.iter().chain(&NOVEL_ROLES).find(|r| r.name == name)?;
-    match family {
-        "validation" => Some(role.validation.0),
-        "test" => Some(role.test.0),
-        _ => None,
-    }
+    let family = match family {
+        "validation" => Family::Validation,
+        "test" => Family::Test,
+        _ => return None,
+    };
+    Some(Palette { family, textures }.texture(role).0)
 }
 
 /// Where a generator puts things: the walked path and the scene's sun.
@@ -763,28 +843,70 @@ mod tests {
 
     #[test]
     fn the_families_share_no_texture_for_any_material_and_no_walk() {
-        for role in ROLES.iter().chain(&NOVEL_ROLES) {
-            assert_ne!(texture_of("validation", role.name), texture_of("test", role.name), "{}", role.name);
-        }
-        for seed in SEEDS {
-            let (v, t) = (family_walk("validation", seed).unwrap(), family_walk("test", seed).unwrap());
-            // Every role, novel ones included; each look-alike keeps its twin's texture.
-            for (name, spec) in &v.materials {
-                if let Some(other) = t.materials.get(name) {
-                    assert_ne!(spec.texture, other.texture, "{name}");
-                }
+        for textures in [TextureSet::Builtin, TextureSet::Fetched] {
+            for role in ROLES.iter().chain(&NOVEL_ROLES) {
+                let (v, t) = (texture_of("validation", role.name, textures), texture_of("test", role.name, textures));
+                assert_ne!(v, t, "{}", role.name);
             }
-            for walk in [&v, &t] {
-                for (name, spec) in walk.materials.iter().filter(|(n, _)| n.ends_with("_look_alike")) {
-                    let twin = walk.materials.values().any(|m| m.traversable && m.texture == spec.texture);
-                    assert!(!spec.traversable && twin, "{}: {name}", walk.name);
+            for seed in SEEDS {
+                let v = family_walk_with("validation", seed, textures).unwrap();
+                let t = family_walk_with("test", seed, textures).unwrap();
+                // Every role, novel ones included; each look-alike keeps its twin's texture.
+                for (name, spec) in &v.materials {
+                    if let Some(other) = t.materials.get(name) {
+                        assert_ne!(spec.texture, other.texture, "{name}");
+                    }
                 }
+                for walk in [&v, &t] {
+                    for (name, spec) in walk.materials.iter().filter(|(n, _)| n.ends_with("_look_alike")) {
+                        let twin = walk.materials.values().any(|m| m.traversable && m.texture == spec.texture);
+                        assert!(!spec.traversable && twin, "{}: {name}", walk.name);
+                    }
+                }
+                assert_ne!(v.scenes, t.scenes, "seed {seed}");
             }
-            assert_ne!(v.scenes, t.scenes, "seed {seed}");
         }
         // A walk is a function of its family and seed.
         let (a, b) = (family_walk("test", 4).unwrap(), family_walk("test", 4).unwrap());
         assert_eq!((a.scenes, a.materials, a.camera), (b.scenes, b.materials, b.camera));
+    }
+
+    #[test]
+    fn the_fetched_set_changes_the_textures_of_its_roles_and_nothing_else() {
+        for family in FAMILIES {
+            let builtin = family_walk_with(family, 3, TextureSet::Builtin).unwrap();
+            let fetched = family_walk_with(family, 3, TextureSet::Fetched).unwrap();
+            assert_eq!(
+                (&builtin.scenes, &builtin.probes, &builtin.camera),
+                (&fetched.scenes, &fetched.probes, &fetched.camera)
+            );
+            let mut changed = 0;
+            for (name, b) in &builtin.materials {
+                let f = &fetched.materials[name];
+                assert_eq!(
+                    (b.dark, b.light, b.scale_m, b.traversable),
+                    (f.dark, f.light, f.scale_m, f.traversable),
+                    "{name}"
+                );
+                let role = name.strip_suffix("_look_alike").map_or(name.as_str(), |_| "");
+                if FETCHED.iter().any(|(r, _, _)| *r == role) {
+                    assert_ne!(b.texture, f.texture, "{family}: {name}");
+                    changed += 1;
+                } else if role.is_empty() {
+                    // A look-alike follows its twin, whichever set that is from.
+                } else {
+                    assert_eq!(b.texture, f.texture, "{family}: {name}");
+                }
+            }
+            assert_eq!(changed, FETCHED.len(), "{family}");
+        }
+    }
+
+    #[test]
+    fn a_folder_without_the_fetched_set_is_refused_naming_a_missing_file_and_the_fetch() {
+        let dir = tempfile::tempdir().unwrap();
+        let error = check_fetched_textures(dir.path()).unwrap_err().to_string();
+        assert!(error.contains("grass01.png") && error.contains("cargo xtask fetch-textures"), "{error}");
     }
 
     #[test]

@@ -18,6 +18,7 @@ pub mod texture;
 pub mod walk;
 pub mod world;
 
+pub use family::TextureSet;
 pub use spec::{SceneSpec, WalkFile};
 pub use walk::{WalkPlan, WalkSummary};
 
@@ -45,7 +46,13 @@ pub fn preset(name: &str) -> Result<SceneSpec, String> {
 /// A built-in walk, resolved: `five-scenes`, or a member of a walk family
 /// (`validation-<seed>`, `test-<seed>`; see [`family`]).
 pub fn builtin_walk(name: &str) -> imost_core::Result<WalkPlan> {
-    if let Some(plan) = family::family_walk_by_name(name) {
+    builtin_walk_with(name, TextureSet::Builtin)
+}
+
+/// [`builtin_walk`], a family's walks made of `textures` (`five-scenes` is the same in
+/// both sets).
+pub fn builtin_walk_with(name: &str, textures: TextureSet) -> imost_core::Result<WalkPlan> {
+    if let Some(plan) = family::family_walk_by_name_with(name, textures) {
         return plan;
     }
     let (_, text) = WALKS.iter().find(|(n, _)| *n == name).ok_or_else(|| {

@@ -61,12 +61,15 @@ impl Material {
 #[derive(Debug, Clone)]
 pub struct Library {
     materials: BTreeMap<String, Arc<Material>>,
+    /// The textures of the folders added ([`Library::with_texture_dir`]), by file stem,
+    /// which later materials (a generated walk's) may use too.
+    fetched: BTreeMap<String, Arc<Texture>>,
 }
 
 impl Library {
     /// The built-in materials (`sim/materials.toml`), from shipped and procedural textures.
     pub fn builtin() -> Result<Self> {
-        let mut library = Self { materials: BTreeMap::new() };
+        let mut library = Self { materials: BTreeMap::new(), fetched: BTreeMap::new() };
         library.add_materials(BUILTIN_MATERIALS, "built-in materials.toml", &BTreeMap::new())?;
         Ok(library)
     }
@@ -91,13 +94,16 @@ impl Library {
             let text = std::fs::read_to_string(&toml_path).map_err(|e| Error::io(&toml_path, e))?;
             self.add_materials(&text, &toml_path.display().to_string(), &extra)?;
         }
+        self.fetched.extend(extra);
         Ok(self)
     }
 
-    /// Adds (or replaces) `materials`, made of the built-in textures; `origin` names them
-    /// in errors.
+    /// Adds (or replaces) `materials`, made of the built-in textures and those of the
+    /// folders added before; `origin` names them in errors.
     pub fn with_materials(mut self, materials: &BTreeMap<String, MaterialSpec>, origin: &str) -> Result<Self> {
-        self.insert(materials.clone(), origin, &BTreeMap::new())?;
+        let fetched = std::mem::take(&mut self.fetched);
+        self.insert(materials.clone(), origin, &fetched)?;
+        self.fetched = fetched;
         Ok(self)
     }
 

@@ -209,6 +209,9 @@ pub struct AblationOptions {
     pub quiet: bool,
     /// Pictures to look at beside the file's `look_at` (`--look-at`).
     pub look_at: Vec<PathBuf>,
+    /// The fetched texture folder (`--textures`): a family's walks are then made of the
+    /// fetched set ([`imost_sim::TextureSet::Fetched`]).
+    pub textures: Option<PathBuf>,
 }
 
 /// One planned run.
@@ -367,7 +370,7 @@ pub fn ablate(ablation_file: &Path, options: &AblationOptions) -> Result<Ablatio
     let dir = ablation_file.parent().unwrap_or_else(|| Path::new("."));
     std::fs::create_dir_all(&options.out).map_err(|e| Error::io(&options.out, e))?;
     let planned = plan(&config, dir, &options.out)?;
-    let walks = prepare_walks(&config, dir, &options.out, options.full)?
+    let walks = prepare_walks(&config, dir, options)?
         .iter()
         .map(|walk_dir| Walk::open(walk_dir))
         .collect::<Result<Vec<_>>>()?;
@@ -381,28 +384,39 @@ pub fn ablate(ablation_file: &Path, options: &AblationOptions) -> Result<Ablatio
 
 /// The walks' folders, in [`AblationConfig::walk_names`] order: the given one, or the
 /// built-in walk rendered into `out/walk`, or the family's walks into `out/walks/<name>`.
-fn prepare_walks(config: &AblationConfig, ablation_dir: &Path, out: &Path, full: bool) -> Result<Vec<PathBuf>> {
+fn prepare_walks(config: &AblationConfig, ablation_dir: &Path, options: &AblationOptions) -> Result<Vec<PathBuf>> {
     let source = &config.walk;
     if let Some(path) = &source.path {
         return Ok(vec![ablation_dir.join(path)]);
     }
     if source.family.is_some() {
-        let folder = out.join("walks");
+        if let Some(dir) = &options.textures {
+            imost_sim::family::check_fetched_textures(dir)?;
+        }
+        let folder = options.out.join("walks");
         std::fs::create_dir_all(&folder).map_err(|e| Error::io(&folder, e))?;
-        return config.walk_names().iter().map(|name| render_walk(source, name, &folder.join(name), full)).collect();
+        return config.walk_names().iter().map(|name| render_walk(source, name, &folder.join(name), options)).collect();
     }
     let name = source.builtin.as_deref().unwrap_or_default();
-    Ok(vec![render_walk(source, name, &out.join("walk"), full)?])
+    Ok(vec![render_walk(source, name, &options.out.join("walk"), options)?])
 }
 
 /// The built-in walk `name` rendered into `walk_dir` (once; a folder rendered with other
 /// settings is an error, never overwritten).
-fn render_walk(source: &WalkSource, name: &str, walk_dir: &Path, full: bool) -> Result<PathBuf> {
-    let scale = if full { source.full_frames_scale } else { source.frames_scale };
-    let stamp = format!(
+fn render_walk(source: &WalkSource, name: &str, walk_dir: &Path, options: &AblationOptions) -> Result<PathBuf> {
+    let scale = if options.full { source.full_frames_scale } else { source.frames_scale };
+    let mut stamp = format!(
         "builtin = {name:?}\nwidth = {}\nheight = {}\nframes_scale = {scale}\nprobes = true\n",
         source.width, source.height
     );
+    // A stamp without the line is of the built-in set, as before the fetched one existed.
+    let textures = match &options.textures {
+        Some(_) if source.family.is_some() => {
+            stamp.push_str("textures = \"fetched\"\n");
+            imost_sim::TextureSet::Fetched
+        }
+        _ => imost_sim::TextureSet::Builtin,
+    };
     let walk_dir = walk_dir.to_owned();
     let stamp_path = walk_dir.with_extension("stamp.toml");
     if walk_dir.join("walk.toml").is_file() {
@@ -420,7 +434,9 @@ fn render_walk(source: &WalkSource, name: &str, walk_dir: &Path, full: bool) -> 
     if staging.exists() {
         std::fs::remove_dir_all(&staging).map_err(|e| Error::io(&staging, e))?;
     }
-    imost_sim::builtin_walk(name)?.scaled(source.width, source.height, scale).render(&staging, None)?;
+    imost_sim::builtin_walk_with(name, textures)?
+        .scaled(source.width, source.height, scale)
+        .render(&staging, options.textures.as_deref())?;
     std::fs::rename(&staging, &walk_dir).map_err(|e| Error::io(&walk_dir, e))?;
     crate::report::write_atomically(&stamp_path, stamp.as_bytes())?;
     Ok(walk_dir)

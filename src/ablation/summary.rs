@@ -257,6 +257,9 @@ pub struct Summary {
     pub seeds: Vec<u64>,
     /// Runs at once while measuring (frames per second depend on it).
     pub jobs: usize,
+    /// The textures a family's walks were made of: `builtin`, or `fetched`.
+    #[serde(default = "builtin_textures")]
+    pub textures: String,
     pub rows: Vec<SummaryRow>,
     /// Per base variant, the annotation's IoU per scene, pooled over its runs (pixel
     /// counts summed, so a scene that two walks share counts once per pixel).
@@ -278,6 +281,10 @@ pub struct Summary {
     /// Per walk, what calling everything and nothing traversable scores there.
     #[serde(default)]
     pub floors: Vec<WalkFloors>,
+}
+
+fn builtin_textures() -> String {
+    "builtin".to_owned()
 }
 
 impl Summary {
@@ -385,6 +392,8 @@ impl Summary {
             height: first.meta.camera.height,
             seeds: config.seeds.clone(),
             jobs: options.jobs,
+            textures: if options.textures.is_some() && config.walk.family.is_some() { "fetched" } else { "builtin" }
+                .to_owned(),
             rows,
             annotation_by_scene,
             final_iou_by_scene,
@@ -441,6 +450,15 @@ impl Summary {
             "`mIoU` is the mean of both classes' IoU (traversable and not) at 0.5; `IoU` and the \
              average final IoU are the paper's, of the traversable class only. {SELECTION_RULE}\n"
         );
+        if self.textures == "fetched" {
+            let _ = writeln!(
+                out,
+                "The family's walks are made of the fetched texture set (`cargo xtask fetch-textures`: \
+                 Debian's extremetuxracer-data photographs for the roles `imost_sim::family::FETCHED` \
+                 lists, the built-in textures elsewhere); layouts, colours and cameras are those of \
+                 the built-in set's walks of the same seeds.\n"
+            );
+        }
         if self.walks.len() > 1 {
             let _ = writeln!(
                 out,

@@ -32,7 +32,7 @@ fn setup(dir: &Path) -> PathBuf {
 }
 
 fn options(out: &Path, jobs: usize) -> AblationOptions {
-    AblationOptions { out: out.to_owned(), jobs, full: false, quiet: true, look_at: Vec::new() }
+    AblationOptions { out: out.to_owned(), jobs, full: false, quiet: true, look_at: Vec::new(), textures: None }
 }
 
 /// A run's numbers without its timing.
@@ -266,4 +266,51 @@ fn every_shipped_ablation_file_plans() {
     assert_eq!(benchmark.walk_names(), ["test-0", "test-1", "test-2", "test-3", "test-4"]);
     assert_eq!(plan(&benchmark, &repo_file("ablations"), dir.path()).unwrap().len(), 100);
     assert_eq!(benchmark.reference.as_deref(), Some("imost-embedded"));
+}
+
+/// The fetched texture folder `cargo xtask fetch-textures` writes; the test fails naming
+/// that command when it is missing.
+fn fetched_textures() -> PathBuf {
+    let dir = repo_file("textures-fetched/etr");
+    imost::sim::family::check_fetched_textures(&dir).unwrap_or_else(|e| panic!("{e}"));
+    dir
+}
+
+#[test]
+#[ignore = "needs `cargo xtask fetch-textures`"]
+fn a_family_ablation_on_the_fetched_set_renders_its_walks_of_it_and_keeps_the_sets_apart() {
+    let textures = fetched_textures();
+    let dir = tempfile::tempdir().unwrap();
+    setup(dir.path());
+    let ablation = dir.path().join("family.toml");
+    std::fs::write(
+        &ablation,
+        "name = \"fetched\"\nseeds = [0]\n[walk]\nfamily = \"test\"\nfamily_seeds = [0]\nwidth = 48\n\
+         height = 36\nframes_scale = 0.03\n[[variant]]\nconfig = \"fast.toml\"\n",
+    )
+    .unwrap();
+    let (fetched_out, builtin_out) = (dir.path().join("fetched"), dir.path().join("builtin"));
+    let fetched =
+        ablate(&ablation, &AblationOptions { textures: Some(textures.clone()), ..options(&fetched_out, 1) }).unwrap();
+    let builtin = ablate(&ablation, &options(&builtin_out, 1)).unwrap();
+    assert_eq!((fetched.summary.textures.as_str(), builtin.summary.textures.as_str()), ("fetched", "builtin"));
+    let report = std::fs::read_to_string(fetched_out.join("report.md")).unwrap();
+    assert!(report.contains("made of the fetched texture set"), "{report}");
+    let stamp = std::fs::read_to_string(fetched_out.join("walks/test-0.stamp.toml")).unwrap();
+    assert!(stamp.contains("textures = \"fetched\""), "{stamp}");
+
+    // The same walk (frames, poses, camera), of other ground.
+    let (a, b) = (fetched_out.join("walks/test-0"), builtin_out.join("walks/test-0"));
+    for file in ["walk.toml", "frames.csv"] {
+        assert_eq!(std::fs::read(a.join(file)).unwrap(), std::fs::read(b.join(file)).unwrap(), "{file}");
+    }
+    let image = |walk: &Path| image::open(walk.join("images/000000.jpg")).unwrap().to_rgb8();
+    let (ia, ib) = (image(&a), image(&b));
+    let differing = ia.pixels().zip(ib.pixels()).filter(|(p, q)| p != q).count();
+    assert!(differing * 4 > ia.pixels().len(), "only {differing} pixels differ");
+    assert_ne!(fetched.runs[0].report.overall, builtin.runs[0].report.overall);
+
+    // A folder of one set refuses the other, naming its stamp.
+    let error = ablate(&ablation, &options(&fetched_out, 1)).unwrap_err().to_string();
+    assert!(error.contains("rendered with other settings") && error.contains("test-0.stamp.toml"), "{error}");
 }

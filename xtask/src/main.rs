@@ -103,6 +103,10 @@ enum Command {
         /// Cargo features of `imost` to build with (e.g. ort for configs/imost.toml).
         #[arg(long)]
         features: Option<String>,
+        /// The fetched texture folder (`cargo xtask fetch-textures`) a family's walks are
+        /// made of.
+        #[arg(long)]
+        textures: Option<std::path::PathBuf>,
     },
     /// Fetch the richer texture set with apt (never committed).
     FetchTextures {
@@ -130,7 +134,7 @@ fn main() -> anyhow::Result<()> {
             anyhow::ensure!(status.success(), "the SLIC reference comparison failed ({status})");
             Ok(())
         }
-        Command::Ablate { ablation, full, jobs, out, features } => {
+        Command::Ablate { ablation, full, jobs, out, features, textures } => {
             let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
             let mut command = std::process::Command::new(cargo);
             command.current_dir(tidy::workspace_root()).args(["run", "--release", "-p", "imost"]);
@@ -153,6 +157,9 @@ fn main() -> anyhow::Result<()> {
             }
             if let Some(out) = out {
                 command.arg("--out").arg(std::path::absolute(out)?);
+            }
+            if let Some(textures) = textures {
+                command.arg("--textures").arg(std::path::absolute(textures)?);
             }
             let status = command.status()?;
             anyhow::ensure!(status.success(), "the ablation failed ({status})");

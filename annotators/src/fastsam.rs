@@ -18,7 +18,7 @@ use imost_core::config::{AnnotatorConfig, BuildContext};
 use imost_core::model::{ModelRunner, Runtime, Tensor, describe, open_model_for_config};
 use imost_core::{Annotator, ConfigError, Error, FeatureMap, FootprintPrompts, Label, Mask, Result, RgbImage};
 
-use imost_extractors::resize::axis;
+use imost_imaging::resize::axis;
 
 use crate::prompt::{Candidates, Outside, has_positive, prompt_points, select};
 

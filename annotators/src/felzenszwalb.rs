@@ -129,12 +129,12 @@ pub fn colour_feature_values(
     let (w, h) = (image.width() as usize, image.height() as usize);
     features.check_size_of(image)?;
     features.check_finite()?;
-    let lab = imost_extractors::lab::rgb_to_lab(image);
+    let lab = imost_imaging::lab::rgb_to_lab(image);
     let planes: Vec<Vec<f32>> = lab
         .iter()
         .map(|plane| {
             let scaled: Vec<f32> = plane.iter().map(|v| v / 100.0).collect();
-            if colour_sigma > 0.0 { imost_extractors::blur::gaussian(&scaled, w, h, colour_sigma) } else { scaled }
+            if colour_sigma > 0.0 { imost_imaging::blur::gaussian(&scaled, w, h, colour_sigma) } else { scaled }
         })
         .collect();
     let feature_channels = if feature_weight > 0.0 { features.channels() } else { 0 };

@@ -132,10 +132,10 @@ impl Slic {
             return Err(Error::InvalidInput("SLIC needs a non-empty image".into()));
         }
         let c = &self.config;
-        let mut lab = imost_extractors::lab::rgb_to_lab(image);
+        let mut lab = imost_imaging::lab::rgb_to_lab(image);
         if c.sigma > 0.0 {
             for plane in &mut lab {
-                *plane = imost_extractors::blur::gaussian(plane, w, h, c.sigma);
+                *plane = imost_imaging::blur::gaussian(plane, w, h, c.sigma);
             }
         }
         let (start, step) = grid(w, h, c.segments);

@@ -7,8 +7,8 @@ use imost_core::{ConfigError, FeatureExtractor, FeatureMap, Result, RgbImage};
 
 use rayon::prelude::*;
 
-use crate::blur::gaussian;
-use crate::lab::rgb_to_lab;
+use imost_imaging::blur::gaussian;
+use imost_imaging::lab::rgb_to_lab;
 
 /// `kind = "lab_texture"`.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]

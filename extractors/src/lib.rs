@@ -3,11 +3,8 @@
 //! [`FeatureExtractor`](imost_core::FeatureExtractor) built from a typetag config and
 //! registered for `imost list`.
 
-pub mod blur;
-pub mod lab;
 pub mod lab_texture;
 pub mod onnx_backbone;
-pub mod resize;
 
 pub use lab_texture::{LabTexture, LabTextureConfig};
 pub use onnx_backbone::{OnnxBackbone, OnnxBackboneConfig};

@@ -11,7 +11,7 @@ use imost_core::config::{BuildContext, ExtractorConfig};
 use imost_core::model::{ModelRunner, Runtime, Tensor, describe, open_model_for_config};
 use imost_core::{ConfigError, Error, FeatureExtractor, FeatureMap, Result, RgbImage};
 
-use crate::resize::resize_plane;
+use imost_imaging::resize::resize_plane;
 
 /// `kind = "onnx"`.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]

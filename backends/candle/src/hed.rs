@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use candle_core::{DType, Device, Tensor};
 use imost_core::config::{BuildContext, ExtractorConfig};
 use imost_core::{ConfigError, Error, FeatureExtractor, FeatureMap, Result, RgbImage};
-use imost_extractors::resize::resize_plane;
+use imost_imaging::resize::resize_plane;
 
 use crate::CandleError;
 

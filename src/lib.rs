@@ -1,16 +1,14 @@
 //! imost: continual self-supervised traversability learning for legged robots (IMOST).
 //!
 //! This facade crate links every plugin crate it depends on (so their registrations
-//! survive the linker; see `build.rs`), runs the online loop of the paper on a walk
-//! ([`pipeline::run`]) and writes what it measured ([`report`], [`overlay`]). The
-//! `imost` binary is its command line.
+//! survive the linker; see `build.rs`) and re-exports the crates users call: the online
+//! loop ([`pipeline::run`], with [`report`], [`overlay`] and [`checkpoint`]), the
+//! ablation runner ([`ablation`]), the simulator, the import and the plugin families.
+//! The `imost` binary is its command line.
 
-pub mod ablation;
-pub mod checkpoint;
-pub mod decision;
-pub mod overlay;
-pub mod pipeline;
-pub mod report;
+pub use imost_ablation as ablation;
+pub use imost_pipeline as pipeline;
+pub use imost_pipeline::{checkpoint, decision, overlay, report};
 
 pub use imost_annotators as annotators;
 pub use imost_core as core;

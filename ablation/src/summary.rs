@@ -12,7 +12,7 @@ use imost_core::{Error, Result};
 
 use super::stats::{Interval, Pair, PairedComparison};
 use super::{AblationConfig, AblationOptions, FinishedRun};
-use crate::report::{RunReport, write_atomically};
+use imost_pipeline::report::{RunReport, write_atomically};
 
 /// A number every run reports, by column name.
 pub struct Metric {
@@ -936,7 +936,7 @@ fn scene_table(out: &mut String, title: &str, rows: &[(String, SceneValues)], mi
 /// Per base variant and per sweep point of an annotator key (the only points that change
 /// the masks), the annotation IoU of each scene over all its runs.
 fn annotation_by_scene(runs: &[FinishedRun]) -> Vec<(String, SceneValues)> {
-    let mut out: Vec<(String, Vec<crate::report::AnnotationCounts>)> = Vec::new();
+    let mut out: Vec<(String, Vec<imost_pipeline::report::AnnotationCounts>)> = Vec::new();
     for run in runs.iter().filter(|r| r.plan.point == "base" || r.plan.point.starts_with("annotator.")) {
         let label = if run.plan.point == "base" {
             run.plan.variant.clone()

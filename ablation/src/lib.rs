@@ -37,8 +37,8 @@ use imost_core::walk::Walk;
 use imost_core::{ConfigError, Error, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::pipeline::{RunOptions, run, write_config_copy};
-use crate::report::RunReport;
+use imost_pipeline::report::RunReport;
+use imost_pipeline::{RunOptions, run, write_config_copy};
 
 pub use summary::{Summary, SummaryRow};
 
@@ -438,7 +438,7 @@ fn render_walk(source: &WalkSource, name: &str, walk_dir: &Path, options: &Ablat
         .scaled(source.width, source.height, scale)
         .render(&staging, options.textures.as_deref())?;
     std::fs::rename(&staging, &walk_dir).map_err(|e| Error::io(&walk_dir, e))?;
-    crate::report::write_atomically(&stamp_path, stamp.as_bytes())?;
+    imost_pipeline::report::write_atomically(&stamp_path, stamp.as_bytes())?;
     Ok(walk_dir)
 }
 

@@ -1,0 +1,13 @@
+//! The online loop of the paper on a walk ([`run`], in [`stream`]) and what it keeps and
+//! writes: checkpoints to resume from ([`checkpoint`]), the decision threshold that
+//! follows the scene ([`decision`]), the run's report ([`report`]) and its overlays
+//! ([`overlay`]). It builds every component through the registry, so it runs whichever
+//! plugins the binary links.
+
+pub mod checkpoint;
+pub mod decision;
+pub mod overlay;
+pub mod report;
+pub mod stream;
+
+pub use stream::{RunOptions, check_runnable, run, write_config_copy};

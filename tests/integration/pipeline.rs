@@ -464,7 +464,7 @@ fn every_plugin_the_workspace_declares_is_linked_and_builds() {
             format!("model = {:?}\ninput_size = [32, 32]\nstride = 8\nchannels = 4\n", fixture("backbone_tiny.onnx"))
         }
         // HED's weights are fetched, not shipped: here its error path (tests in
-        // backends/candle/tests/hed.rs load real and synthetic weights).
+        // extractors/hed/tests/hed.rs load real and synthetic weights).
         "hed" => "weights = \"absent/hed.safetensors\"\n".to_owned(),
         _ => String::new(),
     };

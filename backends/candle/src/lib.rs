@@ -1,16 +1,14 @@
 //! The candle backend: pure Rust, always built, the default. Implements the learners
 //! defined in `imost-learners` on candle's CPU device and registers them under
-//! `backend = "candle"`, and the `hed` feature extractor (VGG16 with HED's weights).
+//! `backend = "candle"`.
 
 pub mod adam;
-pub mod hed;
 pub mod imost_vae;
 pub mod mlp;
 pub mod wvn_mlp;
 
 use imost_learners::{BackendName, LearnerSpec};
 
-pub use hed::{Hed, HedConfig};
 pub use imost_vae::ImostVae;
 pub use wvn_mlp::WvnMlp;
 

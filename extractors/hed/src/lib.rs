@@ -15,7 +15,10 @@ use imost_core::config::{BuildContext, ExtractorConfig};
 use imost_core::{ConfigError, Error, FeatureExtractor, FeatureMap, Result, RgbImage};
 use imost_imaging::resize::resize_plane;
 
-use crate::CandleError;
+/// A candle failure as the pipeline's error.
+fn candle_error(e: candle_core::Error) -> Error {
+    Error::Backend { backend: "candle", message: e.to_string() }
+}
 
 /// HED's BGR means (Caffe's).
 pub const BGR_MEAN: [f32; 3] = [104.00699, 116.66877, 122.67892];
@@ -96,7 +99,7 @@ impl Conv {
             let matrix = weight.permute((0, 2, 3, 1))?.contiguous()?.reshape((out_channels, k * k * in_channels))?;
             Ok((matrix, k))
         };
-        let (matrix, k) = matrix().map_err(CandleError::from)?;
+        let (matrix, k) = matrix().map_err(candle_error)?;
         Ok(Self { matrix, bias, k })
     }
 
@@ -141,7 +144,7 @@ fn take(tensors: &mut HashMap<String, Tensor>, path: &Path, name: &str, shape: &
             format!("{:?}", tensor.dims()),
         ));
     }
-    Ok(tensor.to_dtype(DType::F32).map_err(CandleError::from)?)
+    Ok(tensor.to_dtype(DType::F32).map_err(candle_error)?)
 }
 
 impl Hed {
@@ -220,7 +223,7 @@ impl Hed {
             }
             Ok(outputs)
         };
-        Ok(run().map_err(CandleError::from)?)
+        Ok(run().map_err(candle_error)?)
     }
 
     /// HED's fused edge probability, one value per pixel; `None` without `edges`.
@@ -228,14 +231,14 @@ impl Hed {
         let Some((sides, fuse)) = &self.edge_head else { return Ok(None) };
         let mut upsampled = Vec::with_capacity(5 * width * height);
         for (side, block) in sides.iter().zip(blocks) {
-            let logits = side.forward(block).map_err(CandleError::from)?;
-            let (_, _, h, w) = logits.dims4().map_err(CandleError::from)?;
-            let plane: Vec<f32> = logits.flatten_all().and_then(|t| t.to_vec1()).map_err(CandleError::from)?;
+            let logits = side.forward(block).map_err(candle_error)?;
+            let (_, _, h, w) = logits.dims4().map_err(candle_error)?;
+            let plane: Vec<f32> = logits.flatten_all().and_then(|t| t.to_vec1()).map_err(candle_error)?;
             upsampled.extend(resize_plane(&plane, w, h, width, height));
         }
-        let stacked = Tensor::from_vec(upsampled, (1, 5, height, width), &Device::Cpu).map_err(CandleError::from)?;
-        let fused = fuse.forward(&stacked).and_then(|t| candle_nn::ops::sigmoid(&t)).map_err(CandleError::from)?;
-        Ok(Some(fused.flatten_all().and_then(|t| t.to_vec1()).map_err(CandleError::from)?))
+        let stacked = Tensor::from_vec(upsampled, (1, 5, height, width), &Device::Cpu).map_err(candle_error)?;
+        let fused = fuse.forward(&stacked).and_then(|t| candle_nn::ops::sigmoid(&t)).map_err(candle_error)?;
+        Ok(Some(fused.flatten_all().and_then(|t| t.to_vec1()).map_err(candle_error)?))
     }
 }
 
@@ -262,8 +265,8 @@ impl FeatureExtractor for Hed {
         let mut data = Vec::with_capacity(self.channels() * width * height);
         for stage in &self.config.stages {
             let block = &blocks[stage.block() - 1];
-            let (_, c, h, w) = block.dims4().map_err(CandleError::from)?;
-            let values: Vec<f32> = block.flatten_all().and_then(|t| t.to_vec1()).map_err(CandleError::from)?;
+            let (_, c, h, w) = block.dims4().map_err(candle_error)?;
+            let values: Vec<f32> = block.flatten_all().and_then(|t| t.to_vec1()).map_err(candle_error)?;
             for plane in values.chunks_exact(h * w).take(c) {
                 data.extend(resize_plane(plane, w, h, width, height).into_iter().map(|v| v * self.config.scale));
             }

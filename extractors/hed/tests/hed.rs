@@ -8,10 +8,10 @@
 
 use std::path::{Path, PathBuf};
 
-use imost_candle::hed::{Hed, HedConfig, Stage};
 use imost_core::RgbImage;
 use imost_core::config::{BuildContext, ExtractorConfig};
 use imost_core::image::Rgb;
+use imost_extractor_hed::{Hed, HedConfig, Stage};
 use safetensors::tensor::{Dtype, TensorView};
 
 /// Tensors of a safetensors file, read with the `safetensors` crate (not candle).
@@ -59,7 +59,7 @@ fn bgr_input(image: &RgbImage) -> Vec<f64> {
     let mut input = vec![0.0; 3 * w * h];
     for (i, p) in image.pixels().enumerate() {
         for (c, channel) in [2, 1, 0].into_iter().enumerate() {
-            input[c * w * h + i] = f64::from(p.0[channel]) - f64::from(imost_candle::hed::BGR_MEAN[c]);
+            input[c * w * h + i] = f64::from(p.0[channel]) - f64::from(imost_extractor_hed::BGR_MEAN[c]);
         }
     }
     input

@@ -8,10 +8,11 @@
 
 use std::time::Instant;
 
+use imost::core::config::{BuildContext, LearnerConfig};
 use imost::core::init::rng_for;
 use imost::core::node::{NodeStats, PixelSamples};
 use imost::core::{FeatureMap, ImageNode, Label, Learner, Pose};
-use imost::learners::{BackendName, ImostVaeConfig, LearnerSpec, WvnMlpConfig, linked_backends};
+use imost::learners::{BackendName, ImostVaeConfig, WvnMlpConfig, linked_backends};
 use rand::Rng;
 
 const PIXELS_PER_NODE: usize = 512;
@@ -55,12 +56,10 @@ fn median(warm: usize, runs: usize, mut f: impl FnMut()) -> f64 {
     times[runs / 2]
 }
 
-fn spec(learner: &str, backend: BackendName) -> LearnerSpec {
+fn config(learner: &str, backend: BackendName) -> Box<dyn LearnerConfig> {
     match learner {
-        "wvn_mlp" => {
-            LearnerSpec::WvnMlp(WvnMlpConfig { backend, pixels_per_node: PIXELS_PER_NODE, ..Default::default() })
-        }
-        _ => LearnerSpec::ImostVae(ImostVaeConfig { backend, pixels_per_node: PIXELS_PER_NODE, ..Default::default() }),
+        "wvn_mlp" => Box::new(WvnMlpConfig { backend, pixels_per_node: PIXELS_PER_NODE, ..Default::default() }),
+        _ => Box::new(ImostVaeConfig { backend, pixels_per_node: PIXELS_PER_NODE, ..Default::default() }),
     }
 }
 
@@ -85,9 +84,10 @@ fn main() {
                 FeatureMap::new(d, SIDE, SIDE, (0..d * SIDE * SIDE).map(|_| rng.random_range(-1.0f32..1.0)).collect())
                     .expect("d × 224 × 224");
             let mut reference: Option<(f64, f64)> = None;
-            for &backend in &backends {
+            for backend in &backends {
+                let context = BuildContext { seed: 0, feature_channels: d };
                 let mut model: Box<dyn Learner> =
-                    imost::learners::build(&spec(learner, backend), d, 0).expect("the bench's configs are valid");
+                    config(learner, backend.clone()).build(&context).expect("the bench's configs are valid");
                 let mut step_rng = rng_for(0, "bench.steps");
                 let step = median(3, 15, || {
                     model.train_step(&batch, &mut step_rng).expect("a step on valid data");

@@ -272,7 +272,7 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
                     println!("  {:<16} {}", plugin.kind, plugin.summary);
                 }
             }
-            let linked: Vec<&str> = imost::learners::linked_backends().iter().map(|b| b.as_str()).collect();
+            let linked: Vec<String> = imost::learners::linked_backends().iter().map(ToString::to_string).collect();
             println!("Learner backends in this build (learner.backend = ...): {}", linked.join(", "));
             let runtimes: Vec<&str> = imost::core::model::linked_runtimes().into_iter().map(|r| r.as_str()).collect();
             let runtimes =

@@ -6,12 +6,13 @@
 //!
 //! The checks panic with a message naming the learner and backend, as test helpers do.
 
+use imost_core::config::{BuildContext, LearnerConfig};
 use imost_core::init::rng_for;
 use imost_core::node::PixelSamples;
 use imost_core::{FeatureMap, ImageNode, Learner, TrainReport};
 
 use crate::testing::{probe_map, toy_node, two_pixel_map};
-use crate::{BackendName, ImostVaeConfig, LearnerSpec, WvnMlpConfig};
+use crate::{BackendName, ImostVaeConfig, WvnMlpConfig};
 
 /// How far two backends may drift apart. f32 sums in another order differ in the last
 /// bits; Adam's division by √v̂ amplifies that a little over steps, so the loss curve
@@ -39,29 +40,49 @@ pub const COMPARE_STEPS: usize = 30;
 /// over more terms, the way real features do.
 pub const CHANNELS: usize = 8;
 
-/// Both learners on `backend`, with a learning rate that learns the toy in a few hundred
-/// steps.
-pub fn specs(backend: BackendName) -> Vec<LearnerSpec> {
-    vec![
-        LearnerSpec::WvnMlp(WvnMlpConfig { backend, learning_rate: 1e-2, ..Default::default() }),
-        LearnerSpec::ImostVae(ImostVaeConfig { backend, learning_rate: 5e-3, ..Default::default() }),
-    ]
+/// A learner of the suite: its config (which names its backend) and what to call it.
+#[derive(Debug)]
+pub struct Spec {
+    pub name: String,
+    pub config: Box<dyn LearnerConfig>,
 }
 
-fn name(spec: &LearnerSpec) -> String {
-    match spec {
-        LearnerSpec::WvnMlp(_) => format!("wvn_mlp on {}", spec.backend()),
-        LearnerSpec::ImostVae(_) => format!("imost_vae on {}", spec.backend()),
+impl Spec {
+    fn new(kind: &str, backend: &BackendName, config: impl LearnerConfig + 'static) -> Self {
+        Self { name: format!("{kind} on {backend}"), config: Box::new(config) }
     }
 }
 
-fn build(spec: &LearnerSpec, inputs: usize, seed: u64) -> Box<dyn Learner> {
-    crate::build(spec, inputs, seed).unwrap_or_else(|e| panic!("{}: cannot build: {e}", name(spec)))
+/// Both learners on `backend`, with a learning rate that learns the toy in a few hundred
+/// steps.
+pub fn specs(backend: &BackendName) -> Vec<Spec> {
+    vec![
+        Spec::new(
+            "wvn_mlp",
+            backend,
+            WvnMlpConfig { backend: backend.clone(), learning_rate: 1e-2, ..Default::default() },
+        ),
+        Spec::new(
+            "imost_vae",
+            backend,
+            ImostVaeConfig { backend: backend.clone(), learning_rate: 5e-3, ..Default::default() },
+        ),
+    ]
+}
+
+fn name(spec: &Spec) -> &str {
+    &spec.name
+}
+
+/// The learner of `spec` for `inputs` channels, built as a config file would build it.
+fn build(spec: &Spec, inputs: usize, seed: u64) -> Box<dyn Learner> {
+    let context = BuildContext { seed, feature_channels: inputs };
+    spec.config.build(&context).unwrap_or_else(|e| panic!("{}: cannot build: {e}", name(spec)))
 }
 
 /// Every single-backend check on both learners of `backend`.
 pub fn check_backend(backend: BackendName) {
-    for spec in specs(backend) {
+    for spec in specs(&backend) {
         learns_the_toy_problem(&spec);
         is_deterministic(&spec);
         weights_round_trip(&spec);
@@ -71,7 +92,7 @@ pub fn check_backend(backend: BackendName) {
 }
 
 /// Loss falls by half in 300 steps, traversable pixels score high and reconstruct better.
-pub fn learns_the_toy_problem(spec: &LearnerSpec) {
+pub fn learns_the_toy_problem(spec: &Spec) {
     let nodes: Vec<ImageNode> = (0..4).map(|id| toy_node(id, 2)).collect();
     let batch: Vec<&ImageNode> = nodes.iter().collect();
     let mut model = build(spec, 2, 0);
@@ -93,7 +114,7 @@ pub fn learns_the_toy_problem(spec: &LearnerSpec) {
 }
 
 /// The same seed and batch stream give bit-identical reports and predictions.
-pub fn is_deterministic(spec: &LearnerSpec) {
+pub fn is_deterministic(spec: &Spec) {
     let run = || {
         let (reports, model) = train(spec, 5, 5);
         (reports, model.predict(&probe_map(CHANNELS, 3, 3, 1)).expect("predict"))
@@ -103,7 +124,7 @@ pub fn is_deterministic(spec: &LearnerSpec) {
 
 /// save → load into a differently seeded model → identical predictions; a file of
 /// another shape is refused and changes nothing.
-pub fn weights_round_trip(spec: &LearnerSpec) {
+pub fn weights_round_trip(spec: &Spec) {
     let who = name(spec);
     let (_, trained) = train(spec, 1, 20);
     let dir = tempfile_dir();
@@ -131,7 +152,7 @@ pub fn weights_round_trip(spec: &LearnerSpec) {
 
 /// A checkpoint after some steps, loaded into a differently seeded model, goes on bit
 /// for bit as the uninterrupted model does (weights, Adam's moments and step count).
-pub fn checkpoint_round_trip(spec: &LearnerSpec) {
+pub fn checkpoint_round_trip(spec: &Spec) {
     let who = name(spec);
     let (_, mut trained) = train(spec, 1, 12);
     let dir = tempfile_dir();
@@ -156,7 +177,7 @@ pub fn checkpoint_round_trip(spec: &LearnerSpec) {
 }
 
 /// NaN features and wrong widths are errors, at inference and in training.
-pub fn refuses_bad_input(spec: &LearnerSpec) {
+pub fn refuses_bad_input(spec: &Spec) {
     let who = name(spec);
     let mut model = build(spec, 2, 0);
     let nan = FeatureMap::new(2, 1, 1, vec![f32::NAN, 0.0]).expect("map");
@@ -175,7 +196,7 @@ pub fn refuses_bad_input(spec: &LearnerSpec) {
 }
 
 /// A fresh model of `spec` trained `steps` steps on the fixed conformance stream.
-fn train(spec: &LearnerSpec, seed: u64, steps: usize) -> (Vec<TrainReport>, Box<dyn Learner>) {
+fn train(spec: &Spec, seed: u64, steps: usize) -> (Vec<TrainReport>, Box<dyn Learner>) {
     let nodes: Vec<ImageNode> = (0..6).map(|id| toy_node(id, CHANNELS)).collect();
     let mut model = build(spec, CHANNELS, seed);
     let mut rng = rng_for(seed, "conformance.steps");
@@ -205,8 +226,7 @@ pub struct Agreement {
 /// reconstruction errors; weights saved by one load into the other.
 pub fn compare_backends(reference: BackendName, candidate: BackendName, tolerance: Tolerance) -> Agreement {
     let mut worst = Agreement::default();
-    for spec in specs(reference) {
-        let other = spec.on(candidate);
+    for (spec, other) in specs(&reference).into_iter().zip(specs(&candidate)) {
         let who = format!("{} vs {}", name(&spec), candidate);
         let probe = probe_map(CHANNELS, 8, 8, 3);
         let a = build(&spec, CHANNELS, 7);

@@ -13,7 +13,7 @@ use imost_core::init::LinearInit;
 use imost_core::{ConfigError, Label, Learner};
 use rand::{Rng, RngCore};
 
-use crate::{BackendName, LearnerSpec};
+use crate::{BackendName, Network, NetworkLearner};
 
 /// `kind = "imost_vae"`.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -52,7 +52,7 @@ pub struct ImostVaeConfig {
 impl Default for ImostVaeConfig {
     fn default() -> Self {
         Self {
-            backend: BackendName::Native,
+            backend: BackendName::NATIVE,
             hidden: 64,
             latent: 16,
             head_hidden: 32,
@@ -93,6 +93,12 @@ impl ImostVaeConfig {
         Ok(())
     }
 
+    /// A backend's `network` of this config as its learner, its predictions gated by
+    /// the reconstruction error with `anomaly_scale`.
+    pub fn learner<N: Network + 'static>(&self, network: N, backend: &'static str) -> Box<dyn Learner> {
+        Box::new(NetworkLearner::new(network, backend, self.anomaly_scale))
+    }
+
     /// Initial weights of encoder, decoder and head for `inputs` channels, the same on
     /// every backend.
     pub fn initial_weights(&self, inputs: usize, seed: u64) -> [Vec<LinearInit>; 3] {
@@ -129,7 +135,7 @@ impl LearnerConfig for ImostVaeConfig {
     fn build(&self, ctx: &BuildContext) -> Result<Box<dyn Learner>, ConfigError> {
         self.validate()?;
         require_at_least("feature channels", ctx.feature_channels, 1)?;
-        crate::build(&LearnerSpec::ImostVae(self.clone()), ctx.feature_channels, ctx.seed)
+        crate::build("imost_vae", &self.backend, self, ctx.feature_channels, ctx.seed)
     }
 }
 

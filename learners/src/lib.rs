@@ -2,10 +2,13 @@
 //! `kind = "imost_vae"`), initial weights, training batches, the weights file, and the
 //! registry through which each backend crate (`backends/*`) offers its implementation.
 //!
-//! A learner config names its backend (`backend = "candle" | "native" | "burn" | "tch"`); the
-//! config is validated here, and `build` hands it to the backend registered under that
-//! name; the backend implements each learner's [`Network`] (its maths) and
-//! [`NetworkLearner`] makes it a learner. Everything random (initial weights, pixel draws, the VAE's ε) is drawn here,
+//! A learner config names its backend (`backend = "candle" | "native" | "burn" | "tch"`,
+//! or any other a linked crate registers); the config is validated here, and `build`
+//! hands it to the builder registered for that learner kind and backend
+//! ([`register_network!`]); the backend implements each learner's [`Network`] (its
+//! maths) and [`NetworkLearner`] makes it a learner. A new backend is a crate that
+//! registers its networks, a new learner a crate with its config and networks: neither
+//! edits this one. Everything random (initial weights, pixel draws, the VAE's ε) is drawn here,
 //! from the config seed, so every backend sees the same numbers and the
 //! [`conformance`] suite can require their loss curves to agree.
 
@@ -18,38 +21,46 @@ pub mod testing;
 pub mod weights;
 pub mod wvn_mlp;
 
+use std::any::Any;
+use std::borrow::Cow;
+
 use imost_core::{ConfigError, Learner};
 
 pub use imost_vae::ImostVaeConfig;
-pub use network::{Network, NetworkLearner, OptimiserState, build_learner};
+pub use network::{Network, NetworkLearner, OptimiserState};
 pub use wvn_mlp::WvnMlpConfig;
 
-/// The inference backends a learner config may name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Default, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum BackendName {
-    /// Pure Rust, always built: `backends/candle`.
-    Candle,
-    /// burn's ndarray backend with autodiff: `backends/burn`, cargo feature `burn`.
-    Burn,
-    /// libtorch through tch: `backends/tch`, cargo feature `tch`.
-    Tch,
-    /// Pure Rust, always built: hand-written forward and backward passes on ndarray,
-    /// `backends/native`; the fastest on CPU, and the default.
-    #[default]
-    Native,
-}
+/// A backend as configs name it (`backend = "native"`). The set is open: a backend crate
+/// registers its networks under its own name ([`register_network!`]) and configs may
+/// name it; the constants are the backends this workspace ships.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(transparent)]
+pub struct BackendName(Cow<'static, str>);
 
 impl BackendName {
-    pub const ALL: [BackendName; 4] = [BackendName::Candle, BackendName::Burn, BackendName::Tch, BackendName::Native];
+    /// Pure Rust, always built: `backends/candle`; the comparisons' reference.
+    pub const CANDLE: Self = Self(Cow::Borrowed("candle"));
+    /// burn's ndarray backend with autodiff: `backends/burn`, cargo feature `burn`.
+    pub const BURN: Self = Self(Cow::Borrowed("burn"));
+    /// libtorch through tch: `backends/tch`, cargo feature `tch`.
+    pub const TCH: Self = Self(Cow::Borrowed("tch"));
+    /// Pure Rust, always built: hand-written forward and backward passes on ndarray,
+    /// `backends/native`; the fastest on CPU, and the default.
+    pub const NATIVE: Self = Self(Cow::Borrowed("native"));
 
-    pub fn as_str(self) -> &'static str {
-        match self {
-            BackendName::Candle => "candle",
-            BackendName::Burn => "burn",
-            BackendName::Tch => "tch",
-            BackendName::Native => "native",
-        }
+    /// The backend called `name`, linked or not.
+    pub fn new(name: impl Into<String>) -> Self {
+        Self(Cow::Owned(name.into()))
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl Default for BackendName {
+    fn default() -> Self {
+        Self::NATIVE
     }
 }
 
@@ -59,49 +70,45 @@ impl std::fmt::Display for BackendName {
     }
 }
 
-/// A validated learner config with everything its backend needs to build it.
-#[derive(Debug, Clone, PartialEq)]
-pub enum LearnerSpec {
-    WvnMlp(WvnMlpConfig),
-    ImostVae(ImostVaeConfig),
-}
-
-impl LearnerSpec {
-    pub fn backend(&self) -> BackendName {
-        match self {
-            LearnerSpec::WvnMlp(c) => c.backend,
-            LearnerSpec::ImostVae(c) => c.backend,
-        }
-    }
-
-    /// The same learner on another backend.
-    pub fn on(&self, backend: BackendName) -> Self {
-        let mut spec = self.clone();
-        match &mut spec {
-            LearnerSpec::WvnMlp(c) => c.backend = backend,
-            LearnerSpec::ImostVae(c) => c.backend = backend,
-        }
-        spec
-    }
-}
-
-/// What a backend crate registers with [`register_backend!`].
+/// What a backend crate registers with [`register_network!`]: how it builds one learner
+/// kind.
 #[derive(Debug)]
-pub struct BackendEntry {
-    pub name: BackendName,
-    /// Builds `spec` for `inputs` feature channels with weights from `seed`.
-    pub build: fn(spec: &LearnerSpec, inputs: usize, seed: u64) -> imost_core::Result<Box<dyn Learner>>,
+pub struct NetworkEntry {
+    /// The learner's `kind` (`"wvn_mlp"`).
+    pub learner: &'static str,
+    /// The backend's name (`"candle"`).
+    pub backend: &'static str,
+    pub build: BuildLearner,
 }
 
-inventory::collect!(BackendEntry);
+/// Builds a learner from its config (the kind's config type, as `Any`) for `inputs`
+/// feature channels with weights from `seed`.
+pub type BuildLearner = fn(config: &dyn Any, inputs: usize, seed: u64) -> imost_core::Result<Box<dyn Learner>>;
 
-/// Registers a backend's builder; the crate must be linked (the `imost` binary's
-/// `build.rs` links every path dependency).
+inventory::collect!(NetworkEntry);
+
+/// Registers how a backend builds a learner kind: `register_network!("wvn_mlp", "candle",
+/// WvnMlpConfig, |config, inputs, seed| …)`, the closure returning the boxed learner
+/// (usually [`NetworkLearner`] over the backend's [`Network`]). The crate must be linked
+/// (the `imost` binary's `build.rs` links every path dependency).
 #[macro_export]
-macro_rules! register_backend {
-    ($name:expr, $build:expr) => {
+macro_rules! register_network {
+    ($learner:literal, $backend:literal, $config:ty, $build:expr) => {
         $crate::__private::inventory::submit! {
-            $crate::BackendEntry { name: $name, build: $build }
+            $crate::NetworkEntry {
+                learner: $learner,
+                backend: $backend,
+                build: |config, inputs, seed| {
+                    let build: fn(&$config, usize, u64) -> imost_core::Result<Box<dyn imost_core::Learner>> = $build;
+                    match config.downcast_ref::<$config>() {
+                        Some(config) => build(config, inputs, seed),
+                        None => Err(imost_core::Error::InvalidInput(format!(
+                            "the {} backend's `{}` builder was handed another learner's config",
+                            $backend, $learner
+                        ))),
+                    }
+                },
+            }
         }
     };
 }
@@ -111,27 +118,52 @@ pub mod __private {
     pub use inventory;
 }
 
-/// The backends linked into this build, candle first (the comparisons' reference).
+/// The backends linked into this build, candle first (the comparisons' reference), then
+/// by name.
 pub fn linked_backends() -> Vec<BackendName> {
-    let mut names: Vec<BackendName> = inventory::iter::<BackendEntry>.into_iter().map(|e| e.name).collect();
-    names.sort();
+    let mut names: Vec<&'static str> = inventory::iter::<NetworkEntry>.into_iter().map(|e| e.backend).collect();
+    names.sort_by_key(|name| (*name != "candle", *name));
     names.dedup();
-    names
+    names.into_iter().map(|name| BackendName(Cow::Borrowed(name))).collect()
 }
 
-/// Builds `spec` on the backend it names; a backend this build lacks is an error
-/// naming the cargo feature that adds it.
-pub fn build(spec: &LearnerSpec, inputs: usize, seed: u64) -> Result<Box<dyn Learner>, ConfigError> {
-    let backend = spec.backend();
-    let entry = inventory::iter::<BackendEntry>.into_iter().find(|e| e.name == backend).ok_or_else(|| {
-        ConfigError::invalid(
+/// Builds the learner `learner` (its kind) from `config` on `backend`; a backend this
+/// build lacks, or one that does not implement the kind, is an error naming what would
+/// (the cargo feature, the backends that do).
+pub fn build<C: Any>(
+    learner: &str,
+    backend: &BackendName,
+    config: &C,
+    inputs: usize,
+    seed: u64,
+) -> Result<Box<dyn Learner>, ConfigError> {
+    let entries = || inventory::iter::<NetworkEntry>.into_iter();
+    let Some(entry) = entries().find(|e| e.learner == learner && e.backend == backend.as_str()) else {
+        let names = |list: Vec<&str>| list.join(", ");
+        let linked = linked_backends();
+        if linked.contains(backend) {
+            let with: Vec<&str> = entries().filter(|e| e.learner == learner).map(|e| e.backend).collect();
+            return Err(ConfigError::invalid(
+                "backend",
+                format!("the `{backend}` backend has no `{learner}`; backends with it: {}", names(with)),
+            ));
+        }
+        let linked = names(linked.iter().map(BackendName::as_str).collect());
+        let shipped = [BackendName::BURN, BackendName::TCH].contains(backend);
+        return Err(ConfigError::invalid(
             "backend",
-            format!(
-                "imost was built without the `{backend}` backend: rebuild with `--features {backend}` \
-                 (see the README), or use backend = \"candle\"; this build has: {}",
-                linked_backends().iter().map(|b| b.as_str()).collect::<Vec<_>>().join(", ")
-            ),
-        )
-    })?;
-    (entry.build)(spec, inputs, seed).map_err(|e| ConfigError::invalid("", format!("cannot build the learner: {e}")))
+            if shipped {
+                format!(
+                    "imost was built without the `{backend}` backend: rebuild with `--features {backend}` \
+                     (see the README), or use backend = \"candle\"; this build has: {linked}"
+                )
+            } else {
+                format!(
+                    "no backend `{backend}` is linked into this build (a backend crate registers its name with \
+                     `imost_learners::register_network!`); this build has: {linked}"
+                )
+            },
+        ));
+    };
+    (entry.build)(config, inputs, seed).map_err(|e| ConfigError::invalid("", format!("cannot build the learner: {e}")))
 }

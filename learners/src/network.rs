@@ -11,7 +11,6 @@ use imost_core::{Error, FeatureMap, ImageNode, Learner, Result, ScoreMap, TrainR
 use rand::RngCore;
 
 use crate::weights::{NamedTensor, WeightStack};
-use crate::{BackendName, ImostVaeConfig, LearnerSpec, WvnMlpConfig};
 
 /// The optimiser's state as a checkpoint keeps it: Adam's moments (named by
 /// [`crate::adam::moment_name`], variables in the order of the stacks' tensors) and the
@@ -131,22 +130,6 @@ impl<N: Network> Learner for NetworkLearner<N> {
     }
 }
 
-/// The learner `spec` asks for, on `backend`, from that backend's constructors of its
-/// two networks: what every backend's registered builder does.
-pub fn build_learner<W: Network + 'static, V: Network + 'static>(
-    backend: BackendName,
-    spec: &LearnerSpec,
-    wvn_mlp: impl FnOnce(&WvnMlpConfig) -> Result<W>,
-    imost_vae: impl FnOnce(&ImostVaeConfig) -> Result<V>,
-) -> Result<Box<dyn Learner>> {
-    Ok(match spec {
-        LearnerSpec::WvnMlp(config) => Box::new(NetworkLearner::new(wvn_mlp(config)?, backend.as_str(), 0.0)),
-        LearnerSpec::ImostVae(config) => {
-            Box::new(NetworkLearner::new(imost_vae(config)?, backend.as_str(), config.anomaly_scale))
-        }
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -188,5 +171,24 @@ mod tests {
         assert!(!path.exists(), "a refused checkpoint writes nothing");
         let mut learner = NetworkLearner::new(Constant, "constant", 0.0);
         assert!(learner.load_checkpoint(&path).unwrap_err().to_string().contains("cannot checkpoint"));
+    }
+
+    // A backend this crate knows nothing of, registered the way a backend crate does.
+    crate::register_network!("wvn_mlp", "constant", crate::WvnMlpConfig, |config, _, _| {
+        Ok(config.learner(Constant, "constant"))
+    });
+
+    #[test]
+    fn a_registered_backend_is_found_by_name_and_a_kind_it_lacks_is_named() {
+        use imost_core::config::{BuildContext, LearnerConfig};
+        let context = BuildContext { seed: 0, feature_channels: 2 };
+        let backend = crate::BackendName::new("constant");
+        assert!(crate::linked_backends().contains(&backend));
+        let wvn = crate::WvnMlpConfig { backend: backend.clone(), ..Default::default() };
+        let learner = wvn.build(&context).unwrap();
+        assert_eq!(learner.predict(&FeatureMap::zeros(1, 1, 2)).unwrap().values(), &[0.8, 0.8]);
+        let vae = crate::ImostVaeConfig { backend, ..Default::default() };
+        let message = vae.build(&context).err().expect("constant has no imost_vae").to_string();
+        assert!(message.contains("the `constant` backend has no `imost_vae`"), "{message}");
     }
 }

@@ -12,7 +12,7 @@ use imost_core::error::{require_at_least, require_non_negative, require_positive
 use imost_core::init::LinearInit;
 use imost_core::{ConfigError, Label, Learner};
 
-use crate::{BackendName, LearnerSpec};
+use crate::{BackendName, Network, NetworkLearner};
 
 /// `kind = "wvn_mlp"`.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -35,7 +35,7 @@ pub struct WvnMlpConfig {
 impl Default for WvnMlpConfig {
     fn default() -> Self {
         Self {
-            backend: BackendName::Native,
+            backend: BackendName::NATIVE,
             hidden: vec![256, 32],
             learning_rate: 1e-3,
             w_trav: 0.03,
@@ -61,6 +61,11 @@ impl WvnMlpConfig {
         Ok(())
     }
 
+    /// A backend's `network` of this config as its learner (WVN gates nothing).
+    pub fn learner<N: Network + 'static>(&self, network: N, backend: &'static str) -> Box<dyn Learner> {
+        Box::new(NetworkLearner::new(network, backend, 0.0))
+    }
+
     /// Initial weights for `inputs` channels, the same on every backend.
     pub fn initial_weights(&self, inputs: usize, seed: u64) -> Vec<LinearInit> {
         let mut widths = vec![inputs];
@@ -78,7 +83,7 @@ impl LearnerConfig for WvnMlpConfig {
     fn build(&self, ctx: &BuildContext) -> Result<Box<dyn Learner>, ConfigError> {
         self.validate()?;
         require_at_least("feature channels", ctx.feature_channels, 1)?;
-        crate::build(&LearnerSpec::WvnMlp(self.clone()), ctx.feature_channels, ctx.seed)
+        crate::build("wvn_mlp", &self.backend, self, ctx.feature_channels, ctx.seed)
     }
 }
 

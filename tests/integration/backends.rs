@@ -23,11 +23,12 @@ fn build_error(backend: &str) -> Option<String> {
 }
 
 #[test]
-fn an_unknown_backend_is_a_parse_error_naming_the_key() {
-    let path = crate::common::repo_file("configs/wvn.toml");
-    let text = std::fs::read_to_string(&path).unwrap().replace("backend = \"native\"", "backend = \"cuda\"");
-    let message = PipelineConfig::from_toml(&text, "wvn.toml").unwrap_err().to_string();
-    assert!(message.contains("learner.backend") && message.contains("candle"), "{message}");
+fn an_unknown_backend_is_refused_naming_the_key_and_the_linked_ones() {
+    // Backends are open (any crate may register one), so the name is checked when the
+    // learner is built, against what this build links.
+    let message = build_error("cuda").expect("no backend called cuda");
+    assert!(message.contains("learner.backend") && message.contains("no backend `cuda`"), "{message}");
+    assert!(message.contains("candle") && message.contains("native"), "{message}");
 }
 
 #[test]

@@ -7,7 +7,7 @@ mod mlp;
 pub mod wvn_mlp;
 
 use burn::tensor::{Device, Tensor, TensorData};
-use imost_learners::{BackendName, LearnerSpec};
+use imost_learners::{ImostVaeConfig, WvnMlpConfig};
 
 pub use imost_vae::ImostVae;
 pub use wvn_mlp::WvnMlp;
@@ -37,13 +37,9 @@ pub(crate) fn host<const D: usize>(tensor: Tensor<D>) -> imost_core::Result<Vec<
         .map_err(|e| imost_core::Error::Backend { backend: "burn", message: format!("{e:?}") })
 }
 
-fn build(spec: &LearnerSpec, inputs: usize, seed: u64) -> imost_core::Result<Box<dyn imost_core::Learner>> {
-    imost_learners::build_learner(
-        BackendName::Burn,
-        spec,
-        |c| Ok(WvnMlp::new(c.clone(), inputs, seed)),
-        |c| Ok(ImostVae::new(c.clone(), inputs, seed)),
-    )
-}
-
-imost_learners::register_backend!(BackendName::Burn, build);
+imost_learners::register_network!("wvn_mlp", "burn", WvnMlpConfig, |config, inputs, seed| {
+    Ok(config.learner(WvnMlp::new(config.clone(), inputs, seed), "burn"))
+});
+imost_learners::register_network!("imost_vae", "burn", ImostVaeConfig, |config, inputs, seed| {
+    Ok(config.learner(ImostVae::new(config.clone(), inputs, seed), "burn"))
+});

@@ -9,11 +9,11 @@ use imost_candle as _;
 
 #[test]
 fn both_learners_conform_on_burn() {
-    check_backend(BackendName::Burn);
+    check_backend(BackendName::BURN);
 }
 
 #[test]
 fn burn_agrees_with_candle() {
-    let agreement = compare_backends(BackendName::Candle, BackendName::Burn, Tolerance::default());
+    let agreement = compare_backends(BackendName::CANDLE, BackendName::BURN, Tolerance::default());
     eprintln!("burn vs candle: {agreement:?}");
 }

@@ -7,7 +7,7 @@ pub mod imost_vae;
 pub mod mlp;
 pub mod wvn_mlp;
 
-use imost_learners::{BackendName, LearnerSpec};
+use imost_learners::{ImostVaeConfig, WvnMlpConfig};
 
 pub use imost_vae::ImostVae;
 pub use wvn_mlp::WvnMlp;
@@ -33,13 +33,9 @@ impl From<CandleError> for imost_core::Error {
 /// `Result` of the candle backend.
 pub type Result<T, E = CandleError> = std::result::Result<T, E>;
 
-fn build(spec: &LearnerSpec, inputs: usize, seed: u64) -> imost_core::Result<Box<dyn imost_core::Learner>> {
-    imost_learners::build_learner(
-        BackendName::Candle,
-        spec,
-        |c| Ok(WvnMlp::new(c.clone(), inputs, seed)?),
-        |c| Ok(ImostVae::new(c.clone(), inputs, seed)?),
-    )
-}
-
-imost_learners::register_backend!(BackendName::Candle, build);
+imost_learners::register_network!("wvn_mlp", "candle", WvnMlpConfig, |config, inputs, seed| {
+    Ok(config.learner(WvnMlp::new(config.clone(), inputs, seed)?, "candle"))
+});
+imost_learners::register_network!("imost_vae", "candle", ImostVaeConfig, |config, inputs, seed| {
+    Ok(config.learner(ImostVae::new(config.clone(), inputs, seed)?, "candle"))
+});

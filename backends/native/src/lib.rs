@@ -12,18 +12,14 @@ pub mod dense;
 pub mod imost_vae;
 pub mod wvn_mlp;
 
-use imost_learners::{BackendName, LearnerSpec};
+use imost_learners::{ImostVaeConfig, WvnMlpConfig};
 
 pub use imost_vae::ImostVae;
 pub use wvn_mlp::WvnMlp;
 
-fn build(spec: &LearnerSpec, inputs: usize, seed: u64) -> imost_core::Result<Box<dyn imost_core::Learner>> {
-    imost_learners::build_learner(
-        BackendName::Native,
-        spec,
-        |c| WvnMlp::new(c.clone(), inputs, seed),
-        |c| ImostVae::new(c.clone(), inputs, seed),
-    )
-}
-
-imost_learners::register_backend!(BackendName::Native, build);
+imost_learners::register_network!("wvn_mlp", "native", WvnMlpConfig, |config, inputs, seed| {
+    Ok(config.learner(WvnMlp::new(config.clone(), inputs, seed)?, "native"))
+});
+imost_learners::register_network!("imost_vae", "native", ImostVaeConfig, |config, inputs, seed| {
+    Ok(config.learner(ImostVae::new(config.clone(), inputs, seed)?, "native"))
+});

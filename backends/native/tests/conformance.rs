@@ -9,11 +9,11 @@ use imost_native as _;
 
 #[test]
 fn both_learners_conform_on_native() {
-    check_backend(BackendName::Native);
+    check_backend(BackendName::NATIVE);
 }
 
 #[test]
 fn native_agrees_with_candle() {
-    let agreement = compare_backends(BackendName::Candle, BackendName::Native, Tolerance::default());
+    let agreement = compare_backends(BackendName::CANDLE, BackendName::NATIVE, Tolerance::default());
     println!("native vs candle: {agreement:?}");
 }

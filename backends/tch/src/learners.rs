@@ -6,7 +6,7 @@ use imost_core::{FeatureMap, ImageNode, Label, TrainReport};
 use imost_learners::batch::{PixelBatch, check_loss, infer_chunked};
 use imost_learners::imost_vae::{LOGVAR_LIMIT, STACKS, draw_eps};
 use imost_learners::weights::{NamedTensor, WeightStack};
-use imost_learners::{BackendName, ImostVaeConfig, LearnerSpec, Network, OptimiserState, WvnMlpConfig, adam, wvn_mlp};
+use imost_learners::{ImostVaeConfig, Network, OptimiserState, WvnMlpConfig, adam, wvn_mlp};
 use rand::RngCore;
 use tch::nn;
 use tch::{Device, Kind, Tensor};
@@ -368,13 +368,9 @@ impl Network for ImostVae {
     }
 }
 
-fn build(spec: &LearnerSpec, inputs: usize, seed: u64) -> imost_core::Result<Box<dyn imost_core::Learner>> {
-    imost_learners::build_learner(
-        BackendName::Tch,
-        spec,
-        |c| WvnMlp::new(c.clone(), inputs, seed),
-        |c| ImostVae::new(c.clone(), inputs, seed),
-    )
-}
-
-imost_learners::register_backend!(BackendName::Tch, build);
+imost_learners::register_network!("wvn_mlp", "tch", WvnMlpConfig, |config, inputs, seed| {
+    Ok(config.learner(WvnMlp::new(config.clone(), inputs, seed)?, "tch"))
+});
+imost_learners::register_network!("imost_vae", "tch", ImostVaeConfig, |config, inputs, seed| {
+    Ok(config.learner(ImostVae::new(config.clone(), inputs, seed)?, "tch"))
+});

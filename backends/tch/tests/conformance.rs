@@ -11,11 +11,11 @@ use imost_tch as _;
 
 #[test]
 fn both_learners_conform_on_tch() {
-    check_backend(BackendName::Tch);
+    check_backend(BackendName::TCH);
 }
 
 #[test]
 fn tch_agrees_with_candle() {
-    let agreement = compare_backends(BackendName::Candle, BackendName::Tch, Tolerance::default());
+    let agreement = compare_backends(BackendName::CANDLE, BackendName::TCH, Tolerance::default());
     eprintln!("tch vs candle: {agreement:?}");
 }

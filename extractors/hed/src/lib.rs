@@ -144,7 +144,7 @@ fn take(tensors: &mut HashMap<String, Tensor>, path: &Path, name: &str, shape: &
             format!("{:?}", tensor.dims()),
         ));
     }
-    Ok(tensor.to_dtype(DType::F32).map_err(candle_error)?)
+    tensor.to_dtype(DType::F32).map_err(candle_error)
 }
 
 impl Hed {
@@ -223,7 +223,7 @@ impl Hed {
             }
             Ok(outputs)
         };
-        Ok(run().map_err(candle_error)?)
+        run().map_err(candle_error)
     }
 
     /// HED's fused edge probability, one value per pixel; `None` without `edges`.

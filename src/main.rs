@@ -47,6 +47,21 @@ enum Command {
         #[arg(long, value_name = "IMAGES", num_args = 1..)]
         look_at: Vec<PathBuf>,
     },
+    /// Predict images with a trained run's weights, learning nothing: per-pixel
+    /// traversability at each image's resolution, drawn into --out, each stage timed.
+    Predict {
+        /// The variant's TOML file the weights were trained with.
+        config: PathBuf,
+        /// The run's learner.safetensors (its predictor.json must sit beside it).
+        #[arg(long)]
+        weights: PathBuf,
+        /// The images (PNG, JPEG), any size.
+        #[arg(required = true, num_args = 1..)]
+        images: Vec<PathBuf>,
+        /// Where each image's overlay and traversability PNG go.
+        #[arg(long, default_value = "predictions")]
+        out: PathBuf,
+    },
     /// Run an ablation file (variants × sweeps × seeds on one walk) and write its report,
     /// CSV, JSON, plots and overlays. Finished runs in the results folder are reused.
     Ablate {
@@ -198,6 +213,7 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
             let options = RunOptions { out: out.clone(), quiet, checkpoint_every, resume, annotations_every, look_at };
             run_and_print(&parsed, &text, &walk, &options)
         }
+        Command::Predict { config, weights, images, out } => predict_and_print(&config, &weights, &images, &out),
         Command::Ablate { ablation, out, jobs, full, quiet, look_at, textures } => {
             let config = imost::ablation::AblationConfig::from_file(&ablation)?;
             let out = out.unwrap_or_else(|| {
@@ -339,6 +355,57 @@ fn texture_set_for(walk: &str, textures: Option<&Path>) -> anyhow::Result<imost:
         }
         _ => Ok(imost::sim::TextureSet::Builtin),
     }
+}
+
+/// `imost predict`: every image decoded first (a bad one costs no prediction), then
+/// predicted, drawn and timed; the summary's medians leave out the first image, which
+/// pays for the caches' warm-up.
+fn predict_and_print(config: &Path, weights: &Path, images: &[PathBuf], out: &Path) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(config).with_context(|| format!("cannot read {}", config.display()))?;
+    let parsed = PipelineConfig::from_toml(&text, &config.display().to_string())?;
+    let decoded = images
+        .iter()
+        .map(|path| {
+            imost::core::image::open(path)
+                .map(|image| image.to_rgb8())
+                .with_context(|| format!("cannot decode {} as an image", path.display()))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let predictor = imost::pipeline::LivePredictor::load(&parsed, weights)?;
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    println!("| image | size | traversable | extract ms | segment ms | predict ms | total ms |");
+    println!("|---|---|---|---|---|---|---|");
+    let mut totals = Vec::new();
+    for (path, image) in images.iter().zip(&decoded) {
+        let prediction = predictor.predict(image)?;
+        let stem = path.file_stem().map_or_else(|| "image".into(), |s| s.to_string_lossy().into_owned());
+        let drawn = out.join(format!("{stem}.png"));
+        imost::overlay::write_overlay(&drawn, image, None, &prediction.traversability, prediction.confidence.as_ref())?;
+        let values = prediction.traversability.values();
+        let called = values.iter().filter(|v| **v >= 0.5).count() as f64 / values.len().max(1) as f64;
+        let s = prediction.seconds;
+        println!(
+            "| {} | {}×{} | {:.3} | {:.1} | {:.1} | {:.1} | {:.1} |",
+            path.display(),
+            image.width(),
+            image.height(),
+            called,
+            s.extract * 1e3,
+            s.segment * 1e3,
+            s.predict * 1e3,
+            s.total() * 1e3
+        );
+        totals.push(s.total());
+    }
+    let mut warm: Vec<f64> = totals.iter().skip(usize::from(totals.len() > 1)).copied().collect();
+    warm.sort_by(f64::total_cmp);
+    println!(
+        "median total {:.1} ms over {} warm image(s); overlays in {}",
+        warm[warm.len() / 2] * 1e3,
+        warm.len(),
+        out.display()
+    );
+    Ok(())
 }
 
 fn check_scale(frames_scale: f64) -> anyhow::Result<()> {

@@ -1,13 +1,15 @@
 //! The online loop of the paper on a walk ([`run`], in [`stream`]) and what it keeps and
 //! writes: checkpoints to resume from ([`checkpoint`]), the decision threshold that
 //! follows the scene ([`decision`]), the run's report ([`report`]) and its overlays
-//! ([`overlay`]). It builds every component through the registry, so it runs whichever
+//! ([`overlay`]); and prediction from a finished run's weights ([`predict`]). It builds every component through the registry, so it runs whichever
 //! plugins the binary links.
 
 pub mod checkpoint;
 pub mod decision;
 pub mod overlay;
+pub mod predict;
 pub mod report;
 pub mod stream;
 
+pub use predict::{LivePredictor, Prediction};
 pub use stream::{RunOptions, check_runnable, run, write_config_copy};

@@ -105,6 +105,7 @@ pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result
     });
     let weights = options.out.join("learner.safetensors");
     components.learner.save(&weights)?;
+    crate::predict::PredictorState { config: config.name.clone(), calibration }.write(&options.out)?;
     let report = RunReport {
         config: config.name.clone(),
         walk: walk.meta.name.clone(),
@@ -247,38 +248,38 @@ struct TestFrame<'w> {
 /// What turns a test image into its prediction: the extractor, the learner as it is now,
 /// the optional refiner and, when the run gates by confidence, the calibration to gate with.
 #[derive(Clone, Copy)]
-struct Predictor<'a> {
-    extractor: &'a dyn FeatureExtractor,
-    learner: &'a dyn Learner,
-    refiner: Option<&'a dyn Refiner>,
-    gate: Option<Gate>,
+pub(crate) struct Predictor<'a> {
+    pub(crate) extractor: &'a dyn FeatureExtractor,
+    pub(crate) learner: &'a dyn Learner,
+    pub(crate) refiner: Option<&'a dyn Refiner>,
+    pub(crate) gate: Option<Gate>,
     /// Each image's threshold, when the config's rule is not the fixed 0.5.
-    decision: Option<&'a SceneDecision>,
+    pub(crate) decision: Option<&'a SceneDecision>,
 }
 
 /// The calibration of the confidence map and its ramp.
 #[derive(Debug, Clone, Copy)]
-struct Gate {
+pub(crate) struct Gate {
     calibration: Calibration,
     ramp: Ramp,
 }
 
 impl Gate {
-    fn of(calibration: Calibration, config: &PipelineConfig) -> Self {
+    pub(crate) fn of(calibration: Calibration, config: &PipelineConfig) -> Self {
         Self { calibration, ramp: config.confidence.ramp() }
     }
 }
 
 /// One test frame's maps: the (refined) traversability and, with a calibration, the
 /// confidence and the (refined) traversability × confidence.
-struct Maps {
-    traversability: ScoreMap,
-    confidence: Option<(ScoreMap, ScoreMap)>,
+pub(crate) struct Maps {
+    pub(crate) traversability: ScoreMap,
+    pub(crate) confidence: Option<(ScoreMap, ScoreMap)>,
 }
 
 impl Maps {
     /// The map the run reports: the gated one when `gating` and there is one.
-    fn reported(&self, gating: bool) -> &ScoreMap {
+    pub(crate) fn reported(&self, gating: bool) -> &ScoreMap {
         match &self.confidence {
             Some((_, gated)) if gating => gated,
             _ => &self.traversability,
@@ -293,9 +294,17 @@ impl Maps {
 
 /// The maps of `image`, its features and the refiner's guide made here.
 fn image_maps(predictor: Predictor, image: &RgbImage, gate: Option<Gate>) -> Result<Maps> {
+    Ok(image_maps_timed(predictor, image, gate)?.0)
+}
+
+/// [`image_maps`], with the seconds the extractor and the refiner's guide took.
+pub(crate) fn image_maps_timed(predictor: Predictor, image: &RgbImage, gate: Option<Gate>) -> Result<(Maps, f64, f64)> {
+    let started = Instant::now();
     let features = predictor.extractor.extract(image)?;
+    let extract = started.elapsed().as_secs_f64();
     let guide = predictor.refiner.map(|r| r.guide(image, &features)).transpose()?;
-    maps_of(predictor, &features, guide.as_ref(), gate)
+    let segment = started.elapsed().as_secs_f64() - extract;
+    Ok((maps_of(predictor, &features, guide.as_ref(), gate)?, extract, segment))
 }
 
 /// The maps of one image's `features`: the (refined) traversability and, with `gate`,

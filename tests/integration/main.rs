@@ -13,3 +13,4 @@ mod common;
 mod hostile;
 mod pipeline;
 mod plugin;
+mod predict;

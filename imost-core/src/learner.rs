@@ -68,6 +68,14 @@ pub trait Learner: Send {
     /// features each pixel is.
     fn reconstruction_error(&self, features: &FeatureMap) -> Result<ScoreMap>;
 
+    /// [`predict`](Learner::predict) and
+    /// [`reconstruction_error`](Learner::reconstruction_error) of the same features, the
+    /// same numbers; a learner whose two come from one forward pass overrides it to run
+    /// that pass once (the confidence gate needs both for every image).
+    fn predict_with_reconstruction(&self, features: &FeatureMap) -> Result<(ScoreMap, ScoreMap)> {
+        Ok((self.predict(features)?, self.reconstruction_error(features)?))
+    }
+
     /// Writes the learner's weights to `path`.
     fn save(&self, path: &Path) -> Result<()>;
 

@@ -87,8 +87,21 @@ pub fn check_backend(backend: BackendName) {
         is_deterministic(&spec);
         weights_round_trip(&spec);
         checkpoint_round_trip(&spec);
+        one_pass_gives_both_maps(&spec);
         refuses_bad_input(&spec);
     }
+}
+
+/// `predict_with_reconstruction` gives bit for bit the two maps of `predict` and
+/// `reconstruction_error`.
+pub fn one_pass_gives_both_maps(spec: &Spec) {
+    let (_, trained) = train(spec, 3, 10);
+    let probe = probe_map(CHANNELS, 8, 8, 5);
+    let (scores, errors) = trained.predict_with_reconstruction(&probe).expect("one pass");
+    let who = name(spec);
+    assert_eq!(scores.values(), trained.predict(&probe).expect("predict").values(), "{who}: traversability");
+    let reconstruction = trained.reconstruction_error(&probe).expect("reconstruction");
+    assert_eq!(errors.values(), reconstruction.values(), "{who}: reconstruction error");
 }
 
 /// Loss falls by half in 300 steps, traversable pixels score high and reconstruct better.

@@ -110,6 +110,13 @@ impl<N: Network> Learner for NetworkLearner<N> {
         ScoreMap::new(features.width(), features.height(), reconstruction)
     }
 
+    fn predict_with_reconstruction(&self, features: &FeatureMap) -> Result<(ScoreMap, ScoreMap)> {
+        let (mut traversability, reconstruction) = self.network.infer(features)?;
+        gate_by_anomaly(self.anomaly_scale, &mut traversability, &reconstruction);
+        let (w, h) = (features.width(), features.height());
+        Ok((ScoreMap::new(w, h, traversability)?, ScoreMap::new(w, h, reconstruction)?))
+    }
+
     fn save(&self, path: &Path) -> Result<()> {
         crate::weights::save_stacks(&self.network.stacks(), path)
     }

@@ -319,16 +319,22 @@ fn maps_of(
         (Some(refiner), Some(guide)) => refiner.refine(guide, &scores),
         _ => Ok(scores),
     };
-    let scores = predictor.learner.predict(features)?;
-    let confidence = match gate {
-        Some(Gate { calibration, ramp }) => {
-            let errors = predictor.learner.reconstruction_error(features)?;
+    // One forward pass for both maps when the gate needs the reconstruction.
+    let (scores, errors) = match gate {
+        Some(_) => {
+            let (scores, errors) = predictor.learner.predict_with_reconstruction(features)?;
+            (scores, Some(errors))
+        }
+        None => (predictor.learner.predict(features)?, None),
+    };
+    let confidence = match (gate, errors) {
+        (Some(Gate { calibration, ramp }), Some(errors)) => {
             let confidence = calibration.confidence_map(&errors, ramp)?;
             let gated: Vec<f32> = scores.values().iter().zip(confidence.values()).map(|(p, c)| p * c).collect();
             let gated = refine(ScoreMap::new(scores.width(), scores.height(), gated)?)?;
             Some((confidence, gated))
         }
-        None => None,
+        _ => None,
     };
     let traversability = refine(scores)?;
     let Some(decision) = predictor.decision else {

@@ -214,6 +214,17 @@ pub struct AblationOptions {
     pub textures: Option<PathBuf>,
 }
 
+impl AblationOptions {
+    /// The texture set `walk`'s walks are made of: the fetched one for a family's walks
+    /// when `--textures` is given, else the built-in one.
+    pub fn texture_set(&self, walk: &WalkSource) -> imost_sim::TextureSet {
+        match &self.textures {
+            Some(_) if walk.family.is_some() => imost_sim::TextureSet::Fetched,
+            _ => imost_sim::TextureSet::Builtin,
+        }
+    }
+}
+
 /// One planned run.
 #[derive(Debug, Clone)]
 pub struct PlannedRun {
@@ -410,13 +421,10 @@ fn render_walk(source: &WalkSource, name: &str, walk_dir: &Path, options: &Ablat
         source.width, source.height
     );
     // A stamp without the line is of the built-in set, as before the fetched one existed.
-    let textures = match &options.textures {
-        Some(_) if source.family.is_some() => {
-            stamp.push_str("textures = \"fetched\"\n");
-            imost_sim::TextureSet::Fetched
-        }
-        _ => imost_sim::TextureSet::Builtin,
-    };
+    let textures = options.texture_set(source);
+    if textures == imost_sim::TextureSet::Fetched {
+        stamp.push_str("textures = \"fetched\"\n");
+    }
     let walk_dir = walk_dir.to_owned();
     let stamp_path = walk_dir.with_extension("stamp.toml");
     if walk_dir.join("walk.toml").is_file() {

@@ -392,8 +392,11 @@ impl Summary {
             height: first.meta.camera.height,
             seeds: config.seeds.clone(),
             jobs: options.jobs,
-            textures: if options.textures.is_some() && config.walk.family.is_some() { "fetched" } else { "builtin" }
-                .to_owned(),
+            textures: match options.texture_set(&config.walk) {
+                imost_sim::TextureSet::Fetched => "fetched",
+                imost_sim::TextureSet::Builtin => "builtin",
+            }
+            .to_owned(),
             rows,
             annotation_by_scene,
             final_iou_by_scene,

@@ -70,14 +70,10 @@ pub fn specs(backend: &BackendName) -> Vec<Spec> {
     ]
 }
 
-fn name(spec: &Spec) -> &str {
-    &spec.name
-}
-
 /// The learner of `spec` for `inputs` channels, built as a config file would build it.
 fn build(spec: &Spec, inputs: usize, seed: u64) -> Box<dyn Learner> {
     let context = BuildContext { seed, feature_channels: inputs };
-    spec.config.build(&context).unwrap_or_else(|e| panic!("{}: cannot build: {e}", name(spec)))
+    spec.config.build(&context).unwrap_or_else(|e| panic!("{}: cannot build: {e}", spec.name))
 }
 
 /// Every single-backend check on both learners of `backend`.
@@ -98,7 +94,7 @@ pub fn one_pass_gives_both_maps(spec: &Spec) {
     let (_, trained) = train(spec, 3, 10);
     let probe = probe_map(CHANNELS, 8, 8, 5);
     let (scores, errors) = trained.predict_with_reconstruction(&probe).expect("one pass");
-    let who = name(spec);
+    let who = &spec.name;
     assert_eq!(scores.values(), trained.predict(&probe).expect("predict").values(), "{who}: traversability");
     let reconstruction = trained.reconstruction_error(&probe).expect("reconstruction");
     assert_eq!(errors.values(), reconstruction.values(), "{who}: reconstruction error");
@@ -115,7 +111,7 @@ pub fn learns_the_toy_problem(spec: &Spec) {
     for _ in 0..300 {
         last = model.train_step(&batch, &mut rng).expect("step");
     }
-    let who = name(spec);
+    let who = &spec.name;
     assert!(last.loss < 0.5 * first.loss, "{who}: loss {} → {}", first.loss, last.loss);
     let scores = model.predict(&two_pixel_map(2)).expect("predict");
     assert!(scores.values()[0] > 0.7 && scores.values()[1] < 0.3, "{who}: scores {:?}", scores.values());
@@ -132,13 +128,13 @@ pub fn is_deterministic(spec: &Spec) {
         let (reports, model) = train(spec, 5, 5);
         (reports, model.predict(&probe_map(CHANNELS, 3, 3, 1)).expect("predict"))
     };
-    assert_eq!(run(), run(), "{}: two runs with one seed differ", name(spec));
+    assert_eq!(run(), run(), "{}: two runs with one seed differ", spec.name);
 }
 
 /// save → load into a differently seeded model → identical predictions; a file of
 /// another shape is refused and changes nothing.
 pub fn weights_round_trip(spec: &Spec) {
-    let who = name(spec);
+    let who = &spec.name;
     let (_, trained) = train(spec, 1, 20);
     let dir = tempfile_dir();
     let path = dir.join("weights.safetensors");
@@ -166,7 +162,7 @@ pub fn weights_round_trip(spec: &Spec) {
 /// A checkpoint after some steps, loaded into a differently seeded model, goes on bit
 /// for bit as the uninterrupted model does (weights, Adam's moments and step count).
 pub fn checkpoint_round_trip(spec: &Spec) {
-    let who = name(spec);
+    let who = &spec.name;
     let (_, mut trained) = train(spec, 1, 12);
     let dir = tempfile_dir();
     let path = dir.join("checkpoint.safetensors");
@@ -191,7 +187,7 @@ pub fn checkpoint_round_trip(spec: &Spec) {
 
 /// NaN features and wrong widths are errors, at inference and in training.
 pub fn refuses_bad_input(spec: &Spec) {
-    let who = name(spec);
+    let who = &spec.name;
     let mut model = build(spec, 2, 0);
     let nan = FeatureMap::new(2, 1, 1, vec![f32::NAN, 0.0]).expect("map");
     let message = model.predict(&nan).expect_err("NaN input").to_string();
@@ -217,7 +213,7 @@ fn train(spec: &Spec, seed: u64, steps: usize) -> (Vec<TrainReport>, Box<dyn Lea
         .map(|step| {
             // A batch stream that changes: 3 of the 6 nodes, rotating.
             let batch: Vec<&ImageNode> = (0..3).map(|i| &nodes[(step + i) % nodes.len()]).collect();
-            model.train_step(&batch, &mut rng).unwrap_or_else(|e| panic!("{}: step {step}: {e}", name(spec)))
+            model.train_step(&batch, &mut rng).unwrap_or_else(|e| panic!("{}: step {step}: {e}", spec.name))
         })
         .collect();
     (reports, model)
@@ -240,7 +236,7 @@ pub struct Agreement {
 pub fn compare_backends(reference: BackendName, candidate: BackendName, tolerance: Tolerance) -> Agreement {
     let mut worst = Agreement::default();
     for (spec, other) in specs(&reference).into_iter().zip(specs(&candidate)) {
-        let who = format!("{} vs {}", name(&spec), candidate);
+        let who = format!("{} vs {}", spec.name, candidate);
         let probe = probe_map(CHANNELS, 8, 8, 3);
         let a = build(&spec, CHANNELS, 7);
         let b = build(&other, CHANNELS, 7);

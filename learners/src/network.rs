@@ -99,15 +99,13 @@ impl<N: Network> Learner for NetworkLearner<N> {
         self.network.step(batch, rng)
     }
 
+    // The network gives both maps in one pass; each call takes the one it needs.
     fn predict(&self, features: &FeatureMap) -> Result<ScoreMap> {
-        let (mut traversability, reconstruction) = self.network.infer(features)?;
-        gate_by_anomaly(self.anomaly_scale, &mut traversability, &reconstruction);
-        ScoreMap::new(features.width(), features.height(), traversability)
+        Ok(self.predict_with_reconstruction(features)?.0)
     }
 
     fn reconstruction_error(&self, features: &FeatureMap) -> Result<ScoreMap> {
-        let (_, reconstruction) = self.network.infer(features)?;
-        ScoreMap::new(features.width(), features.height(), reconstruction)
+        Ok(self.predict_with_reconstruction(features)?.1)
     }
 
     fn predict_with_reconstruction(&self, features: &FeatureMap) -> Result<(ScoreMap, ScoreMap)> {

@@ -10,12 +10,11 @@ use std::time::Instant;
 use imost_core::confidence::Calibration;
 use imost_core::config::{Components, PipelineConfig};
 use imost_core::decision::ThresholdRule;
-use imost_core::init::rng_for;
 use imost_core::{ConfigError, Error, Result, RgbImage, ScoreMap};
 
 use crate::decision::SceneDecision;
-use crate::report::write_atomically;
-use crate::stream::{Gate, Predictor, image_maps_timed};
+use crate::report::write_json_atomically;
+use crate::stream::{Gate, decide, image_maps_timed, predictor};
 
 /// The file beside `learner.safetensors` that keeps what prediction needs besides the
 /// weights.
@@ -34,9 +33,7 @@ pub struct PredictorState {
 impl PredictorState {
     /// Writes the state into the run folder `out`, beside the weights.
     pub fn write(&self, out: &Path) -> Result<()> {
-        let text = serde_json::to_vec_pretty(self)
-            .map_err(|e| Error::InvalidInput(format!("cannot encode the predictor state: {e}")))?;
-        write_atomically(&out.join(PREDICTOR_FILE), &text)
+        write_json_atomically(&out.join(PREDICTOR_FILE), self, "the predictor state")
     }
 
     fn read(path: &Path) -> Result<Self> {
@@ -119,26 +116,13 @@ impl LivePredictor {
             _ => None,
         };
         // The fixed and the per-image rules draw nothing from the memory.
-        let decision = SceneDecision::calibrate(
-            &config.decision,
-            components.memory.as_ref(),
-            components.learner.as_ref(),
-            state.calibration.map(|c| (c, config.confidence.ramp())),
-            gate.is_some(),
-            &mut rng_for(config.seed, "decision.calibrate"),
-        )?;
+        let decision = decide(config, components.memory.as_ref(), components.learner.as_ref(), state.calibration)?;
         Ok(Self { components, gating: config.confidence.gate, gate, decision })
     }
 
     /// The prediction for `image`, at its resolution.
     pub fn predict(&self, image: &RgbImage) -> Result<Prediction> {
-        let predictor = Predictor {
-            extractor: &*self.components.extractor,
-            learner: &*self.components.learner,
-            refiner: self.components.refiner.as_deref(),
-            gate: None,
-            decision: self.decision.as_ref(),
-        };
+        let predictor = predictor(&self.components, self.decision.as_ref());
         let started = Instant::now();
         let (maps, extract, segment) = image_maps_timed(predictor, image, self.gate)?;
         let predict = started.elapsed().as_secs_f64() - extract - segment;

@@ -246,9 +246,7 @@ impl RunReport {
     /// Writes the report as pretty JSON, atomically (temporary file, then rename), so a
     /// crash never leaves a half-written `metrics.json` over a good one.
     pub fn write_json(&self, path: &Path) -> Result<()> {
-        let text = serde_json::to_string_pretty(self)
-            .map_err(|e| Error::InvalidInput(format!("cannot encode the report: {e}")))?;
-        write_atomically(path, text.as_bytes())
+        write_json_atomically(path, self, "the report")
     }
 
     /// A plain-text summary: overall and per-scene metrics, the memory, the timing.
@@ -415,6 +413,14 @@ impl RunReport {
         );
         out
     }
+}
+
+/// `value` as pretty JSON into `path`, atomically ([`write_atomically`]); `what` names it
+/// if it cannot be encoded.
+pub fn write_json_atomically(path: &Path, value: &impl serde::Serialize, what: &str) -> Result<()> {
+    let text =
+        serde_json::to_vec_pretty(value).map_err(|e| Error::InvalidInput(format!("cannot encode {what}: {e}")))?;
+    write_atomically(path, &text)
 }
 
 /// Writes `bytes` to `path` through a temporary file in the same folder, synced and

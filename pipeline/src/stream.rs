@@ -319,22 +319,16 @@ fn maps_of(
         (Some(refiner), Some(guide)) => refiner.refine(guide, &scores),
         _ => Ok(scores),
     };
-    // One forward pass for both maps when the gate needs the reconstruction.
-    let (scores, errors) = match gate {
-        Some(_) => {
+    let (scores, confidence) = match gate {
+        Some(Gate { calibration, ramp }) => {
+            // One forward pass for both maps.
             let (scores, errors) = predictor.learner.predict_with_reconstruction(features)?;
-            (scores, Some(errors))
-        }
-        None => (predictor.learner.predict(features)?, None),
-    };
-    let confidence = match (gate, errors) {
-        (Some(Gate { calibration, ramp }), Some(errors)) => {
             let confidence = calibration.confidence_map(&errors, ramp)?;
             let gated: Vec<f32> = scores.values().iter().zip(confidence.values()).map(|(p, c)| p * c).collect();
             let gated = refine(ScoreMap::new(scores.width(), scores.height(), gated)?)?;
-            Some((confidence, gated))
+            (scores, Some((confidence, gated)))
         }
-        _ => None,
+        None => (predictor.learner.predict(features)?, None),
     };
     let traversability = refine(scores)?;
     let Some(decision) = predictor.decision else {
@@ -455,7 +449,7 @@ fn progress_bar(len: usize, message: &'static str, quiet: bool) -> ProgressBar {
 /// enough that their feature maps stay small beside the memory.
 const PREPARE_AHEAD: usize = 2;
 
-fn predictor<'a>(components: &'a Components, decision: Option<&'a SceneDecision>) -> Predictor<'a> {
+pub(crate) fn predictor<'a>(components: &'a Components, decision: Option<&'a SceneDecision>) -> Predictor<'a> {
     Predictor {
         extractor: &*components.extractor,
         learner: &*components.learner,
@@ -467,7 +461,7 @@ fn predictor<'a>(components: &'a Components, decision: Option<&'a SceneDecision>
 
 /// Each image's decision threshold on the memory and learner as they are now (see
 /// [`crate::decision`]); `None` for the fixed 0.5. From a generator of its own.
-fn decide(
+pub(crate) fn decide(
     config: &PipelineConfig,
     memory: &dyn Memory,
     learner: &dyn Learner,

@@ -101,9 +101,8 @@ impl Library {
     /// Adds (or replaces) `materials`, made of the built-in textures and those of the
     /// folders added before; `origin` names them in errors.
     pub fn with_materials(mut self, materials: &BTreeMap<String, MaterialSpec>, origin: &str) -> Result<Self> {
-        let fetched = std::mem::take(&mut self.fetched);
+        let fetched = self.fetched.clone();
         self.insert(materials.clone(), origin, &fetched)?;
-        self.fetched = fetched;
         Ok(self)
     }
 

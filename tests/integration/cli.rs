@@ -30,10 +30,12 @@ fn list_shows_every_plugin_sorted_per_trait() {
     assert!(output.status.success(), "{}", stderr(&output));
     let text = String::from_utf8_lossy(&output.stdout);
     let (plugins, backends) = text.split_once("Learner backends in this build").expect("the backends line");
-    let mut expected = vec!["candle"];
-    expected.extend(cfg!(feature = "burn").then_some("burn"));
-    expected.extend(cfg!(feature = "tch").then_some("tch"));
-    expected.push("native");
+    // Candle first (the comparisons' reference), then the rest by name.
+    let mut others = vec!["native"];
+    others.extend(cfg!(feature = "burn").then_some("burn"));
+    others.extend(cfg!(feature = "tch").then_some("tch"));
+    others.sort_unstable();
+    let expected: Vec<&str> = std::iter::once("candle").chain(others).collect();
     let value = |line: Option<&str>| line.and_then(|l| l.split_once("): ")).map(|(_, v)| v.trim().to_owned());
     let mut lines = backends.lines();
     assert_eq!(value(lines.next()), Some(expected.join(", ")), "{backends}");

@@ -13,6 +13,7 @@ pub use imost_pipeline::{checkpoint, decision, overlay, report};
 pub use imost_annotators as annotators;
 pub use imost_core as core;
 pub use imost_extractors as extractors;
+pub use imost_imaging as imaging;
 pub use imost_import as import;
 pub use imost_learners as learners;
 pub use imost_memories as memories;

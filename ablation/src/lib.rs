@@ -40,6 +40,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use imost_pipeline::report::RunReport;
 use imost_pipeline::{RunOptions, run, write_config_copy};
 
+pub use plots::register_font;
 pub use summary::{Summary, SummaryRow};
 
 /// An ablation file.

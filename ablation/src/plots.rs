@@ -19,7 +19,8 @@ type DrawResult = std::result::Result<(), Box<dyn std::error::Error>>;
 
 const FONT: &str = "sans-serif";
 
-fn register_font() {
+/// Makes the shipped font the plots' `sans-serif` (once; every plot calls it).
+pub fn register_font() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
         // The bytes are a font shipped with the crate; failing to parse them is a bug

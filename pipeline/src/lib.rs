@@ -1,7 +1,8 @@
 //! The online loop of the paper on a walk ([`run`], in [`stream`]) and what it keeps and
 //! writes: checkpoints to resume from ([`checkpoint`]), the decision threshold that
 //! follows the scene ([`decision`]), the run's report ([`report`]) and its overlays
-//! ([`overlay`]); and prediction from a finished run's weights ([`predict`]). It builds every component through the registry, so it runs whichever
+//! ([`overlay`]), with every image worked at the configured resolution and
+//! every map brought back to the input's (`resolution`); and prediction from a finished run's weights ([`predict`]). It builds every component through the registry, so it runs whichever
 //! plugins the binary links.
 
 pub mod checkpoint;
@@ -9,6 +10,7 @@ pub mod decision;
 pub mod overlay;
 pub mod predict;
 pub mod report;
+mod resolution;
 pub mod stream;
 
 pub use predict::{LivePredictor, Prediction};

@@ -1,8 +1,9 @@
 //! Prediction without learning: a trained run's learner (its `learner.safetensors`) and
 //! confidence calibration (`predictor.json` beside it) turn any image into per-pixel
 //! traversability at the image's own resolution, the same maps the run's evaluation
-//! makes (features → learner → confidence gate → refiner → the image's threshold),
-//! with each stage timed. This is what a robot runs between learner steps.
+//! makes (features → learner → confidence gate → refiner → the image's threshold, at
+//! the config's working resolution, then upsampled to the image's), with each stage
+//! timed. This is what a robot runs between learner steps.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -10,6 +11,7 @@ use std::time::Instant;
 use imost_core::confidence::Calibration;
 use imost_core::config::{Components, PipelineConfig};
 use imost_core::decision::ThresholdRule;
+use imost_core::resolution::ResolutionConfig;
 use imost_core::{ConfigError, Error, Result, RgbImage, ScoreMap};
 
 use crate::decision::SceneDecision;
@@ -46,12 +48,12 @@ impl PredictorState {
 /// Seconds each stage of one prediction took.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
 pub struct StageSeconds {
-    /// The feature extractor.
+    /// The downscale to the working resolution and the feature extractor.
     pub extract: f64,
     /// The refiner's segmentation of the image (0 without a refiner).
     pub segment: f64,
     /// The learner's traversability and reconstruction, the confidence gate, the
-    /// refinement and the image's threshold.
+    /// refinement, the image's threshold and the upsampling to the image's size.
     pub predict: f64,
 }
 
@@ -79,6 +81,7 @@ pub struct LivePredictor {
     gating: bool,
     gate: Option<Gate>,
     decision: Option<SceneDecision>,
+    resolution: ResolutionConfig,
 }
 
 impl std::fmt::Debug for LivePredictor {
@@ -117,12 +120,12 @@ impl LivePredictor {
         };
         // The fixed and the per-image rules draw nothing from the memory.
         let decision = decide(config, components.memory.as_ref(), components.learner.as_ref(), state.calibration)?;
-        Ok(Self { components, gating: config.confidence.gate, gate, decision })
+        Ok(Self { components, gating: config.confidence.gate, gate, decision, resolution: config.resolution })
     }
 
     /// The prediction for `image`, at its resolution.
     pub fn predict(&self, image: &RgbImage) -> Result<Prediction> {
-        let predictor = predictor(&self.components, self.decision.as_ref());
+        let predictor = predictor(&self.components, self.decision.as_ref(), self.resolution);
         let started = Instant::now();
         let (maps, extract, segment) = image_maps_timed(predictor, image, self.gate)?;
         let predict = started.elapsed().as_secs_f64() - extract - segment;

@@ -21,6 +21,7 @@ use imost_core::footprint::{FootprintParams, project_footprints};
 use imost_core::init::{SeededRng, rng_for};
 use imost_core::metrics::{BinaryMetrics, ContinualMetrics, DECISION_THRESHOLD, MetricsAccumulator};
 use imost_core::node::{NodeStats, PixelSamples};
+use imost_core::resolution::ResolutionConfig;
 use imost_core::walk::{Frame, Walk};
 use imost_core::{
     Annotator, Error, FeatureExtractor, FeatureMap, ImageNode, Label, Learner, Mask, Memory, Pose, RefineGuide,
@@ -35,6 +36,7 @@ use crate::report::{
     AnnotationCounts, ConfidenceReport, LookAtReport, MemoryReport, RunReport, SceneMetrics, SelfCheck, SelfCheckScene,
     StageSeconds, StreamReport, UnknownReport, UnknownShares, write_atomically,
 };
+use crate::resolution::Sizes;
 
 /// How a run reports progress and where it writes.
 #[derive(Debug, Clone)]
@@ -77,7 +79,7 @@ pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result
     let pictures = load_pictures(&options.look_at, &walk.meta.camera)?;
     let mut components = config.build()?;
     fs::create_dir_all(&options.out).map_err(|e| Error::io(&options.out, e))?;
-    let test_set = TestSet::load(walk, &components, options.quiet)?;
+    let test_set = TestSet::load(walk, &components, &config.resolution, options.quiet)?;
     let stream = stream(config, walk, &mut components, &test_set, options)?;
     let calibration = calibrate(config, components.memory.as_ref(), components.learner.as_ref())?;
     let decision = decide(config, components.memory.as_ref(), components.learner.as_ref(), calibration)?;
@@ -177,7 +179,7 @@ fn self_check(
     let mut per_scene: Vec<(SelfCheckScene, usize, f64)> = Vec::new(); // (scene, points inside, image share sum)
     for (i, frame) in train.iter().enumerate().filter(|(i, _)| config.eval.is_held_out(*i)) {
         let image = walk.load_image(frame)?;
-        let maps = image_maps(predictor(components, decision), &image, gate)?;
+        let maps = image_maps(predictor(components, decision, config.resolution), &image, gate)?;
         let scores = match maps.confidence {
             Some((_, gated)) => gated,
             None => maps.traversability,
@@ -255,6 +257,8 @@ pub(crate) struct Predictor<'a> {
     pub(crate) gate: Option<Gate>,
     /// Each image's threshold, when the config's rule is not the fixed 0.5.
     pub(crate) decision: Option<&'a SceneDecision>,
+    /// The size the extractor, learner and refiner work at.
+    pub(crate) resolution: ResolutionConfig,
 }
 
 /// The calibration of the confidence map and its ramp.
@@ -278,6 +282,15 @@ pub(crate) struct Maps {
 }
 
 impl Maps {
+    /// The maps at the input's size of `sizes`.
+    fn at_input(self, sizes: &Sizes) -> Result<Self> {
+        let confidence = match self.confidence {
+            Some((confidence, gated)) => Some((sizes.map_to_input(confidence)?, sizes.map_to_input(gated)?)),
+            None => None,
+        };
+        Ok(Self { traversability: sizes.map_to_input(self.traversability)?, confidence })
+    }
+
     /// The map the run reports: the gated one when `gating` and there is one.
     pub(crate) fn reported(&self, gating: bool) -> &ScoreMap {
         match &self.confidence {
@@ -292,23 +305,28 @@ impl Maps {
     }
 }
 
-/// The maps of `image`, its features and the refiner's guide made here.
+/// The maps of `image` at its size, its features and the refiner's guide made here at
+/// the working size.
 fn image_maps(predictor: Predictor, image: &RgbImage, gate: Option<Gate>) -> Result<Maps> {
     Ok(image_maps_timed(predictor, image, gate)?.0)
 }
 
-/// [`image_maps`], with the seconds the extractor and the refiner's guide took.
+/// [`image_maps`], with the seconds the extractor (with the downscale) and the refiner's
+/// guide took.
 pub(crate) fn image_maps_timed(predictor: Predictor, image: &RgbImage, gate: Option<Gate>) -> Result<(Maps, f64, f64)> {
     let started = Instant::now();
-    let features = predictor.extractor.extract(image)?;
+    let sizes = Sizes::of(&predictor.resolution, image.width(), image.height());
+    let working = sizes.image(image);
+    let features = predictor.extractor.extract(&working)?;
     let extract = started.elapsed().as_secs_f64();
-    let guide = predictor.refiner.map(|r| r.guide(image, &features)).transpose()?;
+    let guide = predictor.refiner.map(|r| r.guide(&working, &features)).transpose()?;
     let segment = started.elapsed().as_secs_f64() - extract;
-    Ok((maps_of(predictor, &features, guide.as_ref(), gate)?, extract, segment))
+    let maps = maps_of(predictor, &features, guide.as_ref(), gate)?.at_input(&sizes)?;
+    Ok((maps, extract, segment))
 }
 
 /// The maps of one image's `features`: the (refined) traversability and, with `gate`,
-/// the confidence and the (refined) traversability × confidence.
+/// the confidence and the (refined) traversability × confidence, at the features' size.
 fn maps_of(
     predictor: Predictor,
     features: &FeatureMap,
@@ -344,8 +362,8 @@ fn maps_of(
 
 impl<'w> TestSet<'w> {
     /// The labelled test frames, their features cached (they are scored once per stage).
-    fn load(walk: &'w Walk, components: &Components, quiet: bool) -> Result<Self> {
-        Self::of(walk, walk.test_frames().collect(), Some(components), quiet)
+    fn load(walk: &'w Walk, components: &Components, resolution: &ResolutionConfig, quiet: bool) -> Result<Self> {
+        Self::of(walk, walk.test_frames().collect(), Some((components, resolution)), quiet)
     }
 
     /// The labelled probe frames with their never-seen masks, scored once at the end
@@ -355,8 +373,13 @@ impl<'w> TestSet<'w> {
     }
 
     /// `frames` that have ground truth; with `cache_for`, their features (within the cache
-    /// budget) from its extractor and refiner.
-    fn of(walk: &'w Walk, chosen: Vec<&'w Frame>, cache_for: Option<&Components>, quiet: bool) -> Result<Self> {
+    /// budget) from its extractor and refiner, at the working size of `resolution`.
+    fn of(
+        walk: &'w Walk,
+        chosen: Vec<&'w Frame>,
+        cache_for: Option<(&Components, &ResolutionConfig)>,
+        quiet: bool,
+    ) -> Result<Self> {
         let bar = progress_bar(chosen.len(), "test set", quiet || cache_for.is_none());
         let mut frames = Vec::new();
         let mut cached_bytes = 0usize;
@@ -367,8 +390,9 @@ impl<'w> TestSet<'w> {
             };
             let novel = walk.load_novel(frame)?;
             let cached = match cache_for {
-                Some(components) if cached_bytes <= FEATURE_CACHE_BYTES => {
+                Some((components, resolution)) if cached_bytes <= FEATURE_CACHE_BYTES => {
                     let image = walk.load_image(frame)?;
+                    let image = Sizes::of(resolution, image.width(), image.height()).image(&image).into_owned();
                     let features = components.extractor.extract(&image)?;
                     cached_bytes += std::mem::size_of_val(features.data());
                     if cached_bytes <= FEATURE_CACHE_BYTES {
@@ -396,7 +420,8 @@ impl<'w> TestSet<'w> {
     /// with `gate`, the confidence and the gated prediction beside the plain one.
     fn maps(&self, walk: &Walk, predictor: Predictor, test: &TestFrame, gate: Option<Gate>) -> Result<Maps> {
         match &test.cached {
-            Some((features, guide)) => maps_of(predictor, features, guide.as_ref(), gate),
+            Some((features, guide)) => maps_of(predictor, features, guide.as_ref(), gate)?
+                .at_input(&Sizes::of_mask(&predictor.resolution, &test.truth)),
             None => image_maps(predictor, &walk.load_image(test.frame)?, gate),
         }
     }
@@ -449,13 +474,19 @@ fn progress_bar(len: usize, message: &'static str, quiet: bool) -> ProgressBar {
 /// enough that their feature maps stay small beside the memory.
 const PREPARE_AHEAD: usize = 2;
 
-pub(crate) fn predictor<'a>(components: &'a Components, decision: Option<&'a SceneDecision>) -> Predictor<'a> {
+/// The trained `components` as a predictor, ungated, at the working size of `resolution`.
+pub(crate) fn predictor<'a>(
+    components: &'a Components,
+    decision: Option<&'a SceneDecision>,
+    resolution: ResolutionConfig,
+) -> Predictor<'a> {
     Predictor {
         extractor: &*components.extractor,
         learner: &*components.learner,
         refiner: components.refiner.as_deref(),
         gate: None,
         decision,
+        resolution,
     }
 }
 
@@ -491,9 +522,11 @@ fn calibrate(config: &PipelineConfig, memory: &dyn Memory, learner: &dyn Learner
 /// One train frame's features and mask, made on the preparing thread. Nothing in it
 /// depends on the learner, so preparing ahead changes no number.
 struct PreparedFrame {
+    /// Features and the annotator's mask, at the working size.
     features: FeatureMap,
     mask: Mask,
-    truth: Option<Mask>,
+    /// The mask at the input's size and the frame's ground truth, when it has one.
+    scored: Option<(Mask, Mask)>,
     extract_seconds: f64,
     annotate_seconds: f64,
 }
@@ -507,21 +540,24 @@ struct Preparer<'a> {
     params: FootprintParams,
     extractor: &'a dyn FeatureExtractor,
     annotator: &'a dyn Annotator,
+    resolution: ResolutionConfig,
     /// Where to write every `n`-th train frame's annotation, if anywhere.
     annotations: Option<(PathBuf, usize)>,
 }
 
 impl Preparer<'_> {
     /// Features (paper Sec. III-A), footprint prompts (eq. 1) and the annotator's mask
-    /// (Sec. III-B) of train frame `i`.
+    /// (Sec. III-B) of train frame `i`, at the working size.
     fn prepare(&self, i: usize) -> Result<PreparedFrame> {
         let (frame, meta) = (self.train[i], &self.walk.meta);
         let started = Instant::now();
         let image = self.walk.load_image(frame)?;
+        let sizes = Sizes::of(&self.resolution, image.width(), image.height());
+        let image = sizes.image(&image);
         let features = self.extractor.extract(&image)?;
         let extracted = Instant::now();
         let prompts = project_footprints(
-            &meta.camera,
+            &sizes.camera(&meta.camera),
             &meta.base_from_camera,
             &meta.base_from_footprint,
             self.poses,
@@ -529,17 +565,20 @@ impl Preparer<'_> {
             &self.params,
         );
         let truth = self.walk.load_mask(frame)?;
-        let mask = self.annotator.annotate_with_truth(&image, &features, &prompts, truth.as_ref())?;
+        let working_truth = truth.as_ref().map(|t| sizes.mask_to_working(t)).transpose()?;
+        let mask = self.annotator.annotate_with_truth(&image, &features, &prompts, working_truth.as_ref())?;
         if let Some((dir, every)) = &self.annotations
             && i.is_multiple_of(*every)
         {
             let path = dir.join(format!("{}_{:06}.png", frame.scene, frame.index));
-            write_annotation_overlay(&path, &image, &prompts, &mask, truth.as_ref())?;
+            write_annotation_overlay(&path, &image, &prompts, &mask, working_truth.as_ref())?;
         }
+        // The annotation is scored at the input's size, as the predictions are.
+        let scored = truth.map(|truth| Ok::<_, Error>((sizes.mask_to_input(&mask)?, truth))).transpose()?;
         Ok(PreparedFrame {
             features,
             mask,
-            truth,
+            scored,
             extract_seconds: (extracted - started).as_secs_f64(),
             annotate_seconds: extracted.elapsed().as_secs_f64(),
         })
@@ -574,6 +613,7 @@ fn stream(
         params: FootprintParams { d_max_m: config.online.d_max_m, footprint_width_m: walk.meta.footprint_width_m },
         extractor: &*components.extractor,
         annotator: &*components.annotator,
+        resolution: config.resolution,
         annotations: match options.annotations_every {
             Some(every) if every > 0 => {
                 let dir = options.out.join("annotations");
@@ -654,6 +694,7 @@ fn stream(
                     refiner,
                     gate,
                     decision: decision.as_ref(),
+                    resolution: config.resolution,
                 };
                 let row: Vec<BinaryMetrics> =
                     test_set.score(walk, predictor)?.iter().map(MetricsAccumulator::finish).collect();
@@ -767,10 +808,10 @@ impl<'c> Learning<'c> {
         let started = Instant::now();
         self.stage_seconds.extract += prepared.extract_seconds;
         self.stage_seconds.annotate += prepared.annotate_seconds;
-        let PreparedFrame { features, mask, truth, .. } = prepared;
-        if let Some(truth) = truth {
+        let PreparedFrame { features, mask, scored, .. } = prepared;
+        if let Some((annotation, truth)) = scored {
             let scores: Vec<f32> =
-                mask.labels().iter().map(|l| f32::from(u8::from(*l == Label::Traversable))).collect();
+                annotation.labels().iter().map(|l| f32::from(u8::from(*l == Label::Traversable))).collect();
             self.annotation.push(&scores, truth.labels())?;
             self.has_annotation_truth = true;
             let at = match self.annotation_per_scene.iter().position(|c| c.scene == frame.scene) {
@@ -781,7 +822,7 @@ impl<'c> Learning<'c> {
                     self.annotation_per_scene.len() - 1
                 }
             };
-            self.annotation_per_scene[at].add(mask.labels(), truth.labels());
+            self.annotation_per_scene[at].add(annotation.labels(), truth.labels());
         }
         if mask.count(Label::Traversable) < self.online.min_traversable_pixels {
             self.without_supervision += 1;
@@ -915,7 +956,7 @@ fn evaluate(
     let bar = progress_bar(test_set.frames.len(), "evaluate", options.quiet);
     for test in &test_set.frames {
         bar.inc(1);
-        let maps = test_set.maps(walk, predictor(components, decision), test, both)?;
+        let maps = test_set.maps(walk, predictor(components, decision, config.resolution), test, both)?;
         let labels = test.truth.labels();
         if let Some((confidence, gated_map)) = &maps.confidence {
             let other = if gating { &maps.traversability } else { gated_map };
@@ -1023,7 +1064,7 @@ fn probe(
     let mut confidence_sum = (0.0f64, 0u64);
     let mut drawn: BTreeMap<&str, usize> = BTreeMap::new();
     for test in &probes.frames {
-        let maps = probes.maps(walk, predictor(components, decision), test, both)?;
+        let maps = probes.maps(walk, predictor(components, decision, config.resolution), test, both)?;
         let labels = test.truth.labels();
         let unvisited = !visited.contains(test.frame.scene.as_str());
         // The never-seen, non-traversable pixels (none without a novel mask).
@@ -1096,7 +1137,7 @@ fn look_at(
     let folder = options.out.join("look-at");
     fs::create_dir_all(&folder).map_err(|e| Error::io(&folder, e))?;
     let gate = calibration.map(|c| Gate::of(c, config));
-    let predictor = predictor(components, decision);
+    let predictor = predictor(components, decision, config.resolution);
     let mut reports = Vec::new();
     for (name, image) in pictures {
         let maps = image_maps(predictor, image, gate)?;

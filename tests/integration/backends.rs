@@ -93,7 +93,7 @@ fn every_linked_backend_runs_the_pipeline_like_candle() {
 #[test]
 fn fastsam_runs_the_pipeline_where_the_ort_runtime_is_linked() {
     let path = crate::common::repo_file("configs/imost.toml");
-    let fixture = crate::common::repo_file("backends/ort/tests/fixtures/fastsam_tiny.onnx");
+    let fixture = crate::common::repo_file("runtimes/ort/tests/fixtures/fastsam_tiny.onnx");
     let text = std::fs::read_to_string(&path)
         .unwrap()
         .replace("\"models/FastSAM-x.onnx\"", &format!("{:?}", fixture.display().to_string()))

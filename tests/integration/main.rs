@@ -14,3 +14,4 @@ mod hostile;
 mod pipeline;
 mod plugin;
 mod predict;
+mod resolution;

@@ -419,7 +419,7 @@ fn declared_plugin_kinds() -> Vec<String> {
     let behind_features = [
         ("backends/burn", cfg!(feature = "burn")),
         ("backends/tch", cfg!(feature = "tch")),
-        ("backends/ort", cfg!(feature = "ort")),
+        ("runtimes/ort", cfg!(feature = "ort")),
     ];
     let mut kinds = Vec::new();
     let mut folders = vec![repo_file("")];
@@ -457,7 +457,7 @@ fn every_plugin_the_workspace_declares_is_linked_and_builds() {
     // Every registered kind deserialises with its defaults and builds: `#[plugin]` gave
     // typetag and the registry one name. Kinds that run a model file get a test
     // fixture, and build only where the ort runtime is linked.
-    let fixture = |name: &str| repo_file(&format!("backends/ort/tests/fixtures/{name}")).display().to_string();
+    let fixture = |name: &str| repo_file(&format!("runtimes/ort/tests/fixtures/{name}")).display().to_string();
     let required = |kind: &str| match kind {
         "fastsam" => format!("model = {:?}\nimage_size = 64\n", fixture("fastsam_tiny.onnx")),
         "onnx" => {

@@ -37,10 +37,12 @@ enum Command {
     /// Check the house rules (fast; no build).
     Tidy,
     /// Run a benchmark: `memories` (IDM insert and sample against k and d), `sim` (render
-    /// speed), `learners` (train step and inference per backend).
+    /// speed), `learners` (train step and inference per backend), `annotators`,
+    /// `extractors`, `scaling` (each stage against resolution, IDM against clusters, the
+    /// step against batch size; a table and a plot in target/scaling/).
     Bench {
         /// Which benchmark.
-        #[arg(value_parser = ["memories", "sim", "learners", "annotators", "extractors"])]
+        #[arg(value_parser = ["memories", "sim", "learners", "annotators", "extractors", "scaling"])]
         which: String,
         /// For `annotators`: a walk to measure on instead of renders of the five-scene walk.
         #[arg(long)]
@@ -171,6 +173,7 @@ fn main() -> anyhow::Result<()> {
                 "learners" => ("imost", "learners"),
                 "annotators" => ("imost", "annotators"),
                 "extractors" => ("imost", "extractors"),
+                "scaling" => ("imost", "scaling"),
                 _ => ("imost-memories", "idm"),
             };
             let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());

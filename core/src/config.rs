@@ -231,6 +231,9 @@ pub struct PipelineConfig {
     /// How each image's decision threshold is chosen (default: the paper's fixed 0.5).
     #[serde(default)]
     pub decision: crate::decision::DecisionConfig,
+    /// The size the components work at (default: 320 pixels wide at most).
+    #[serde(default)]
+    pub resolution: crate::resolution::ResolutionConfig,
     /// Where it was read from, for errors found when building (not a key).
     #[serde(skip)]
     pub origin: Option<String>,

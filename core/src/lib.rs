@@ -22,6 +22,7 @@ pub mod metrics;
 pub mod model;
 pub mod node;
 pub mod refiner;
+pub mod resolution;
 pub mod walk;
 
 pub use annotator::Annotator;

@@ -1,0 +1,121 @@
+//! One image's two sizes, the input's and the working one (`imost_core::resolution`):
+//! images, cameras and masks go down to the working size, maps come back up.
+
+use std::borrow::Cow;
+
+use image::imageops::FilterType;
+use imost_core::geometry::PinholeCamera;
+use imost_core::resolution::ResolutionConfig;
+use imost_core::{Mask, Result, RgbImage, ScoreMap};
+use imost_imaging::resize::resize_plane;
+
+/// The input's size and the size the components work at, (width, height) each.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Sizes {
+    pub(crate) input: (u32, u32),
+    pub(crate) working: (u32, u32),
+}
+
+impl Sizes {
+    pub(crate) fn of(config: &ResolutionConfig, width: u32, height: u32) -> Self {
+        Self { input: (width, height), working: config.working_size(width, height) }
+    }
+
+    /// The sizes of an image of a mask's size.
+    pub(crate) fn of_mask(config: &ResolutionConfig, mask: &Mask) -> Self {
+        Self::of(config, mask.width() as u32, mask.height() as u32)
+    }
+
+    fn resampled(&self) -> bool {
+        self.input != self.working
+    }
+
+    /// `image` at the working size: filtered with a triangle kernel widened by the
+    /// ratio, so a downscale averages every input pixel rather than sampling some.
+    pub(crate) fn image<'a>(&self, image: &'a RgbImage) -> Cow<'a, RgbImage> {
+        if !self.resampled() {
+            return Cow::Borrowed(image);
+        }
+        Cow::Owned(image::imageops::resize(image, self.working.0, self.working.1, FilterType::Triangle))
+    }
+
+    /// The camera that took the working image.
+    pub(crate) fn camera(&self, camera: &PinholeCamera) -> PinholeCamera {
+        if !self.resampled() {
+            return *camera;
+        }
+        camera.resized(self.working.0, self.working.1)
+    }
+
+    /// An input-sized `mask` at the working size, each pixel the label under its centre.
+    pub(crate) fn mask_to_working(&self, mask: &Mask) -> Result<Mask> {
+        nearest(mask, self.working)
+    }
+
+    /// A working-size `mask` at the input's size, each pixel the label under its centre.
+    pub(crate) fn mask_to_input(&self, mask: &Mask) -> Result<Mask> {
+        nearest(mask, self.input)
+    }
+
+    /// A working-size `map` at the input's size, bilinear with half-pixel centres.
+    pub(crate) fn map_to_input(&self, map: ScoreMap) -> Result<ScoreMap> {
+        let (width, height) = (self.input.0 as usize, self.input.1 as usize);
+        if map.width() == width && map.height() == height {
+            return Ok(map);
+        }
+        ScoreMap::new(width, height, resize_plane(map.values(), map.width(), map.height(), width, height))
+    }
+}
+
+/// `mask` at `(width, height)`, each pixel the source label under its centre.
+fn nearest(mask: &Mask, (width, height): (u32, u32)) -> Result<Mask> {
+    let (width, height) = (width as usize, height as usize);
+    if mask.width() == width && mask.height() == height {
+        return Ok(mask.clone());
+    }
+    let source = |out: usize, to: usize, from: usize| ((out * 2 + 1) * from / (to * 2)).min(from - 1);
+    let columns: Vec<usize> = (0..width).map(|x| source(x, width, mask.width())).collect();
+    let mut labels = Vec::with_capacity(width * height);
+    for y in 0..height {
+        let row = source(y, height, mask.height());
+        labels.extend(columns.iter().map(|&x| mask.get(x, row)));
+    }
+    Mask::new(width, height, labels)
+}
+
+#[cfg(test)]
+mod tests {
+    use imost_core::Label;
+    use imost_core::resolution::WorkingWidth;
+
+    use super::*;
+
+    #[test]
+    fn an_image_no_wider_than_the_working_width_is_left_as_it_is() {
+        let sizes = Sizes::of(&ResolutionConfig::default(), 320, 240);
+        let image = RgbImage::from_fn(320, 240, |x, y| image::Rgb([x as u8, y as u8, 7]));
+        assert!(matches!(sizes.image(&image), Cow::Borrowed(_)));
+        let map = ScoreMap::new(320, 240, vec![0.25; 320 * 240]).unwrap();
+        assert_eq!(sizes.map_to_input(map.clone()).unwrap().values(), map.values());
+    }
+
+    #[test]
+    fn halving_and_doubling_keep_what_each_pixel_covers() {
+        let config = ResolutionConfig { working_width: WorkingWidth::Pixels(2) };
+        let sizes = Sizes { input: (4, 2), working: config.working_size(4, 2) };
+        assert_eq!(sizes.working, (2, 1));
+        use Label::{NotTraversable as N, Traversable as T};
+        let mask = Mask::new(4, 2, vec![T, T, N, N, T, T, N, N]).unwrap();
+        let small = sizes.mask_to_working(&mask).unwrap();
+        assert_eq!(small.labels(), [T, N]);
+        assert_eq!(sizes.mask_to_input(&small).unwrap().labels(), mask.labels());
+        // Bilinear with half-pixel centres: the two working pixels sit at x = 1 and 3.
+        let up = sizes.map_to_input(ScoreMap::new(2, 1, vec![0.0, 1.0]).unwrap()).unwrap();
+        assert_eq!(up.values(), [0.0, 0.25, 0.75, 1.0, 0.0, 0.25, 0.75, 1.0]);
+        // A uniform image stays uniform through the downscale.
+        let image = RgbImage::from_pixel(4, 2, image::Rgb([10, 20, 30]));
+        let small = sizes.image(&image);
+        assert_eq!(small.dimensions(), (2, 1));
+        assert!(small.pixels().all(|p| p.0 == [10, 20, 30]));
+    }
+}

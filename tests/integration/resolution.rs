@@ -1,0 +1,68 @@
+//! The working resolution (issue 20): a walk streamed wider than the working width is
+//! worked at that width, every map comes back at the input's size, and a full-size
+//! prediction is exactly the working-size prediction upsampled.
+
+use imost::core::config::PipelineConfig;
+use imost::core::image::imageops::{FilterType, resize};
+use imost::core::walk::Walk;
+use imost::imaging::resize::resize_plane;
+use imost::pipeline::{LivePredictor, RunOptions, run};
+
+use crate::common::repo_file;
+
+fn default_at(working_width: &str) -> PipelineConfig {
+    let text = std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap();
+    let text = format!("{text}\n[resolution]\nworking_width = {working_width}\n");
+    PipelineConfig::from_toml(&text, "imost-embedded.toml").unwrap()
+}
+
+#[test]
+fn a_wide_walk_is_worked_at_the_working_width_and_predicted_at_its_own() {
+    let dir = tempfile::tempdir().unwrap();
+    let walk_dir = dir.path().join("walk");
+    imost::sim::builtin_walk("five-scenes").unwrap().scaled(160, 120, 0.1).render(&walk_dir, None).unwrap();
+    let walk = Walk::open(&walk_dir).unwrap();
+    let (halved, native) = (default_at("80"), default_at("\"input\""));
+
+    let out = dir.path().join("halved");
+    let report = run(&halved, &walk, &RunOptions::quiet(&out)).unwrap();
+    // Scored on every pixel of the input-sized truth: the maps came back at 160×120.
+    let test_frames = walk.test_frames().count() as u64;
+    let labelled = report.overall.positives + report.overall.negatives;
+    assert!(labelled > test_frames * 80 * 60, "{labelled} labelled pixels in {test_frames} frames");
+    let overlay = std::fs::read_dir(out.join("overlays")).unwrap().next().unwrap().unwrap().path();
+    let native_overlay = {
+        let out = dir.path().join("native");
+        let native_report = run(&native, &walk, &RunOptions::quiet(&out)).unwrap();
+        assert_eq!(
+            (native_report.overall.positives, native_report.overall.negatives),
+            (report.overall.positives, report.overall.negatives),
+            "both score the same pixels"
+        );
+        assert_ne!(native_report.overall.miou, report.overall.miou, "the working width changed nothing");
+        out.join("overlays").join(overlay.file_name().unwrap())
+    };
+    let dimensions = |path: &std::path::Path| imost::core::image::image_dimensions(path).unwrap();
+    assert_eq!(dimensions(&overlay), dimensions(&native_overlay));
+
+    // The same weights at the input's size, given the downscaled image, predict what the
+    // working-width predictor returns upsampled: bit for bit.
+    let weights = out.join("learner.safetensors");
+    let at_width = LivePredictor::load(&halved, &weights).unwrap();
+    let at_input = LivePredictor::load(&native, &weights).unwrap();
+    let image = walk.load_image(walk.test_frames().next().unwrap()).unwrap();
+    let full = at_width.predict(&image).unwrap();
+    let small = at_input.predict(&resize(&image, 80, 60, FilterType::Triangle)).unwrap();
+    let upsampled = |map: &imost::core::ScoreMap| resize_plane(map.values(), map.width(), map.height(), 160, 120);
+    assert_eq!((full.traversability.width(), full.traversability.height()), (160, 120));
+    assert_eq!((small.traversability.width(), small.traversability.height()), (80, 60));
+    assert_eq!(full.traversability.values(), upsampled(&small.traversability));
+    let (full_confidence, small_confidence) = (full.confidence.unwrap(), small.confidence.unwrap());
+    assert_eq!(full_confidence.values(), upsampled(&small_confidence));
+    // An image no wider than the working width is worked at its own size.
+    let narrow = resize(&image, 64, 48, FilterType::Triangle);
+    assert_eq!(
+        at_width.predict(&narrow).unwrap().traversability.values(),
+        at_input.predict(&narrow).unwrap().traversability.values()
+    );
+}

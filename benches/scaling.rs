@@ -1,6 +1,6 @@
 //! Cost curves (issue 20, item 4): per-frame cost of each stage of the default variant at
-//! 320×240, 640×480 and 1280×960, both at the input's size and at the default working
-//! width; IDM's insert and sample against the number of clusters and of nodes; the
+//! 320×240, 640×480 and 1280×960, both at the input's size (the default) and at a
+//! working width of 320; IDM's insert and sample against the number of clusters and of nodes; the
 //! learner's step against the batch size. Each figure is a median over repeats, and each
 //! curve is also given as a ratio to its first point, measured in the same run.
 //!
@@ -15,12 +15,11 @@ use std::time::Instant;
 
 use imost::core::config::PipelineConfig;
 use imost::core::footprint::{FootprintParams, project_footprints};
-use imost::core::image::imageops::{FilterType, resize};
 use imost::core::init::rng_for;
 use imost::core::node::{NodeStats, PixelSamples};
 use imost::core::walk::Walk;
 use imost::core::{ImageNode, Label, Memory, Pose};
-use imost::imaging::resize::resize_plane;
+use imost::imaging::resize::{area_image, resize_plane};
 use imost::memories::conformance::synthetic_node;
 use imost::memories::{Idm, IdmConfig};
 use plotters::prelude::*;
@@ -60,8 +59,7 @@ fn stage_costs(walk: &Walk, working_width: &str, frames: usize) -> [f64; STAGES.
     for (i, frame) in train.iter().enumerate().step_by(step).take(frames) {
         let (image, decode) = timed(|| walk.load_image(frame).expect("a readable image"));
         let (width, height) = config.resolution.working_size(image.width(), image.height());
-        let (working, downscale) =
-            timed(|| (width != image.width()).then(|| resize(&image, width, height, FilterType::Triangle)));
+        let (working, downscale) = timed(|| (width != image.width()).then(|| area_image(&image, width, height)));
         let working = working.as_ref().unwrap_or(&image);
         let (features, extract) = timed(|| components.extractor.extract(working).expect("features"));
         let camera = walk.meta.camera.resized(width, height);
@@ -179,7 +177,7 @@ fn main() {
         std::thread::available_parallelism().map_or(1, |n| n.get())
     ));
     let mut stage_table = Vec::new();
-    for (mode, working_width) in [("at the input's size", "\"input\""), ("at working width 320 (default)", "320")] {
+    for (mode, working_width) in [("at the input's size", "\"input\""), ("at working width 320", "320")] {
         emit(format!("## Stages, {mode}\n"));
         emit(format!("| input | {} | total | ×320 |", STAGES.join(" | ")));
         emit(format!("|---|{}---|---|", "---|".repeat(STAGES.len())));

@@ -51,24 +51,40 @@ impl From<WorkingWidth> for WidthValue {
     }
 }
 
+/// How an image is brought down to the working width.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Downscale {
+    /// Each working pixel the mean of the input pixels it covers, as a camera of the
+    /// working size would integrate its pixel's area.
+    #[default]
+    Area,
+    /// A triangle kernel widened by the ratio (image's `Triangle`): smoother than the
+    /// area, each working pixel reaching half a pixel into its neighbours.
+    Triangle,
+    /// The input pixel under each working pixel's centre: no averaging, the texture's
+    /// contrast kept as a one-sample-per-pixel render of the working size has it.
+    Nearest,
+}
+
 /// The `[resolution]` table of a variant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ResolutionConfig {
-    /// Default 320: the width every pixel scale of the shipped variants was chosen at,
-    /// so a 640×480 or 1280×960 camera is worked at 320×240 and an image no wider is
-    /// worked at its own size.
+    /// Default `"input"`: every image at its own size. 320, the width every pixel scale
+    /// of the shipped variants was chosen at, works a 640×480 camera 4–5× faster but,
+    /// measured on the five-scene walk, learns less (docs/experiments/011): a choice
+    /// of speed over quality the user makes.
     pub working_width: WorkingWidth,
+    /// Default `area`.
+    pub downscale: Downscale,
 }
 
 impl Default for ResolutionConfig {
     fn default() -> Self {
-        Self { working_width: WorkingWidth::Pixels(DEFAULT_WORKING_WIDTH) }
+        Self { working_width: WorkingWidth::Input, downscale: Downscale::Area }
     }
 }
-
-/// See [`ResolutionConfig::working_width`].
-pub const DEFAULT_WORKING_WIDTH: u32 = 320;
 
 impl ResolutionConfig {
     /// The size an image of `width`×`height` is worked at: its own when it is no wider
@@ -91,14 +107,14 @@ mod tests {
 
     #[test]
     fn wider_images_keep_their_aspect_and_narrower_ones_their_size() {
-        let config = ResolutionConfig::default();
+        let config = ResolutionConfig { working_width: WorkingWidth::Pixels(320), ..Default::default() };
         assert_eq!(config.working_size(640, 480), (320, 240));
         assert_eq!(config.working_size(1280, 960), (320, 240));
         assert_eq!(config.working_size(1920, 1080), (320, 180));
         assert_eq!(config.working_size(320, 240), (320, 240));
         assert_eq!(config.working_size(96, 72), (96, 72));
         assert_eq!(config.working_size(100_000, 1), (320, 1));
-        let input = ResolutionConfig { working_width: WorkingWidth::Input };
+        let input = ResolutionConfig::default();
         assert_eq!(input.working_size(1280, 960), (1280, 960));
     }
 }

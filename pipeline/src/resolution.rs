@@ -5,20 +5,21 @@ use std::borrow::Cow;
 
 use image::imageops::FilterType;
 use imost_core::geometry::PinholeCamera;
-use imost_core::resolution::ResolutionConfig;
+use imost_core::resolution::{Downscale, ResolutionConfig};
 use imost_core::{Mask, Result, RgbImage, ScoreMap};
-use imost_imaging::resize::resize_plane;
+use imost_imaging::resize::{area_image, resize_plane};
 
 /// The input's size and the size the components work at, (width, height) each.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct Sizes {
     pub(crate) input: (u32, u32),
     pub(crate) working: (u32, u32),
+    downscale: Downscale,
 }
 
 impl Sizes {
     pub(crate) fn of(config: &ResolutionConfig, width: u32, height: u32) -> Self {
-        Self { input: (width, height), working: config.working_size(width, height) }
+        Self { input: (width, height), working: config.working_size(width, height), downscale: config.downscale }
     }
 
     /// The sizes of an image of a mask's size.
@@ -30,13 +31,17 @@ impl Sizes {
         self.input != self.working
     }
 
-    /// `image` at the working size: filtered with a triangle kernel widened by the
-    /// ratio, so a downscale averages every input pixel rather than sampling some.
+    /// `image` at the working size, by the configured [`Downscale`].
     pub(crate) fn image<'a>(&self, image: &'a RgbImage) -> Cow<'a, RgbImage> {
         if !self.resampled() {
             return Cow::Borrowed(image);
         }
-        Cow::Owned(image::imageops::resize(image, self.working.0, self.working.1, FilterType::Triangle))
+        let (width, height) = self.working;
+        Cow::Owned(match self.downscale {
+            Downscale::Area => area_image(image, width, height),
+            Downscale::Triangle => image::imageops::resize(image, width, height, FilterType::Triangle),
+            Downscale::Nearest => image::imageops::resize(image, width, height, FilterType::Nearest),
+        })
     }
 
     /// The camera that took the working image.
@@ -92,7 +97,8 @@ mod tests {
 
     #[test]
     fn an_image_no_wider_than_the_working_width_is_left_as_it_is() {
-        let sizes = Sizes::of(&ResolutionConfig::default(), 320, 240);
+        let config = ResolutionConfig { working_width: WorkingWidth::Pixels(320), ..Default::default() };
+        let sizes = Sizes::of(&config, 320, 240);
         let image = RgbImage::from_fn(320, 240, |x, y| image::Rgb([x as u8, y as u8, 7]));
         assert!(matches!(sizes.image(&image), Cow::Borrowed(_)));
         let map = ScoreMap::new(320, 240, vec![0.25; 320 * 240]).unwrap();
@@ -100,9 +106,16 @@ mod tests {
     }
 
     #[test]
+    fn the_default_works_every_image_at_its_own_size() {
+        let sizes = Sizes::of(&ResolutionConfig::default(), 1280, 960);
+        let image = RgbImage::new(1280, 960);
+        assert!(matches!(sizes.image(&image), Cow::Borrowed(_)));
+    }
+
+    #[test]
     fn halving_and_doubling_keep_what_each_pixel_covers() {
-        let config = ResolutionConfig { working_width: WorkingWidth::Pixels(2) };
-        let sizes = Sizes { input: (4, 2), working: config.working_size(4, 2) };
+        let config = ResolutionConfig { working_width: WorkingWidth::Pixels(2), ..Default::default() };
+        let sizes = Sizes { input: (4, 2), working: config.working_size(4, 2), downscale: Downscale::Area };
         assert_eq!(sizes.working, (2, 1));
         use Label::{NotTraversable as N, Traversable as T};
         let mask = Mask::new(4, 2, vec![T, T, N, N, T, T, N, N]).unwrap();

@@ -150,7 +150,7 @@ fn every_absurd_config_is_refused_naming_its_key() {
     let knn = std::fs::read_to_string(repo_file("configs/imost-wo-sam.toml")).unwrap();
     let fifo = std::fs::read_to_string(repo_file("configs/imost-wo-idm.toml")).unwrap();
     let resolution = |value: &str| format!("{base}\n[resolution]\nworking_width = {value}\n");
-    let cases: [(&str, String, &str); 17] = [
+    let cases: [(&str, String, &str); 18] = [
         ("λ = 0", base.replace("lambda = 1.0", "lambda = 0.0"), "`memory.lambda`: must be a positive number"),
         ("λ < 0", base.replace("lambda = 1.0", "lambda = -1.0"), "`memory.lambda`"),
         ("IDM capacity 0", base.replace("capacity = 20", "capacity = 0"), "`memory.capacity`: must be at least 1"),
@@ -176,6 +176,11 @@ fn every_absurd_config_is_refused_naming_its_key() {
             "threshold bounds reversed",
             base.replace("threshold = \"otsu\"", "lowest = 0.9\nhighest = 0.1"),
             "`decision.lowest`",
+        ),
+        (
+            "unknown downscale",
+            format!("{base}\n[resolution]\ndownscale = \"bicubic\"\n"),
+            "`resolution.downscale`: unknown variant `bicubic`",
         ),
         ("working width 0", resolution("0"), "`resolution.working_width`: must be at least 16 pixels"),
         ("negative working width", resolution("-320"), "`resolution.working_width`: must be at least 16"),

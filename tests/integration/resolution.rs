@@ -3,9 +3,8 @@
 //! prediction is exactly the working-size prediction upsampled.
 
 use imost::core::config::PipelineConfig;
-use imost::core::image::imageops::{FilterType, resize};
 use imost::core::walk::Walk;
-use imost::imaging::resize::resize_plane;
+use imost::imaging::resize::{area_image, resize_plane};
 use imost::pipeline::{LivePredictor, RunOptions, run};
 
 use crate::common::repo_file;
@@ -52,17 +51,16 @@ fn a_wide_walk_is_worked_at_the_working_width_and_predicted_at_its_own() {
     let at_input = LivePredictor::load(&native, &weights).unwrap();
     let image = walk.load_image(walk.test_frames().next().unwrap()).unwrap();
     let full = at_width.predict(&image).unwrap();
-    let small = at_input.predict(&resize(&image, 80, 60, FilterType::Triangle)).unwrap();
+    let small = at_input.predict(&area_image(&image, 80, 60)).unwrap();
     let upsampled = |map: &imost::core::ScoreMap| resize_plane(map.values(), map.width(), map.height(), 160, 120);
     assert_eq!((full.traversability.width(), full.traversability.height()), (160, 120));
     assert_eq!((small.traversability.width(), small.traversability.height()), (80, 60));
-    assert_eq!(full.traversability.values(), upsampled(&small.traversability));
+    let same = |a: &[f32], b: &[f32]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+    assert!(same(full.traversability.values(), &upsampled(&small.traversability)), "the traversability differs");
     let (full_confidence, small_confidence) = (full.confidence.unwrap(), small.confidence.unwrap());
-    assert_eq!(full_confidence.values(), upsampled(&small_confidence));
+    assert!(same(full_confidence.values(), &upsampled(&small_confidence)), "the confidence differs");
     // An image no wider than the working width is worked at its own size.
-    let narrow = resize(&image, 64, 48, FilterType::Triangle);
-    assert_eq!(
-        at_width.predict(&narrow).unwrap().traversability.values(),
-        at_input.predict(&narrow).unwrap().traversability.values()
-    );
+    let narrow = area_image(&image, 64, 48);
+    let (a, b) = (at_width.predict(&narrow).unwrap(), at_input.predict(&narrow).unwrap());
+    assert!(same(a.traversability.values(), b.traversability.values()), "a narrow image was resampled");
 }

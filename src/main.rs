@@ -86,6 +86,48 @@ enum Command {
         /// made of the fetched set. Give a results folder of its own (--out).
         #[arg(long)]
         textures: Option<PathBuf>,
+        /// List every run (index, variant, sweep point, seed, walk, folder) and run none.
+        #[arg(long, conflicts_with_all = ["task", "shard", "merge"])]
+        plan: bool,
+        /// Run only the run of this index in --plan (a job array's task); no report.
+        #[arg(long, conflicts_with_all = ["shard", "merge"])]
+        task: Option<usize>,
+        /// Run only the runs whose index leaves I when divided by N (`I/N`); no report.
+        #[arg(long, value_name = "I/N", value_parser = parse_shard, conflicts_with = "merge")]
+        shard: Option<(usize, usize)>,
+        /// Write the report from the runs finished in --out, naming the unfinished ones;
+        /// run nothing.
+        #[arg(long)]
+        merge: bool,
+        /// Write a Slurm job array (one task per run, `array.sbatch`) and its merge job
+        /// (`merge.sbatch`) into this folder; run nothing here.
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["plan", "task", "shard", "merge"])]
+        slurm: Option<PathBuf>,
+        /// With --slurm: submit both with sbatch and print their job ids.
+        #[arg(long, requires = "slurm")]
+        submit: bool,
+        /// With --slurm: submit the array again with only the runs not finished in --out,
+        /// and the merge after it.
+        #[arg(long, requires = "slurm", conflicts_with = "submit")]
+        resubmit: bool,
+        /// The tasks' partition (overrides the file's `[slurm] partition`).
+        #[arg(long, requires = "slurm")]
+        partition: Option<String>,
+        /// Each task's time limit, such as 01:00:00 (`[slurm] time`).
+        #[arg(long, requires = "slurm")]
+        time: Option<String>,
+        /// CPUs per task (`[slurm] cpus`; default 1).
+        #[arg(long, requires = "slurm")]
+        cpus_per_task: Option<u32>,
+        /// Memory per task, such as 4G (`[slurm] memory`).
+        #[arg(long, requires = "slurm")]
+        mem: Option<String>,
+        /// Tasks running at once (`[slurm] max_running`).
+        #[arg(long, requires = "slurm")]
+        max_running: Option<usize>,
+        /// An extra `#SBATCH` line, such as --sbatch=--account=lab (repeatable; `[slurm] extra`).
+        #[arg(long, requires = "slurm", allow_hyphen_values = true)]
+        sbatch: Vec<String>,
     },
     /// Import a ROS1 bag or a ROS2 MCAP file into a walk: images undistorted, poses
     /// interpolated at image stamps, every frame `train` (see configs/import/).
@@ -214,7 +256,28 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
             run_and_print(&parsed, &text, &walk, &options)
         }
         Command::Predict { config, weights, images, out } => predict_and_print(&config, &weights, &images, &out),
-        Command::Ablate { ablation, out, jobs, full, quiet, look_at, textures } => {
+        Command::Ablate {
+            ablation,
+            out,
+            jobs,
+            full,
+            quiet,
+            look_at,
+            textures,
+            plan,
+            task,
+            shard,
+            merge,
+            slurm,
+            submit,
+            resubmit,
+            partition,
+            time,
+            cpus_per_task,
+            mem,
+            max_running,
+            sbatch,
+        } => {
             let config = imost::ablation::AblationConfig::from_file(&ablation)?;
             let out = out.unwrap_or_else(|| {
                 PathBuf::from("results").join(if full { format!("{}-full", config.name) } else { config.name.clone() })
@@ -224,7 +287,68 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
                 Some(jobs) => jobs,
                 None => std::thread::available_parallelism().map_or(1, usize::from),
             };
+            if let Some(dir) = slurm {
+                let flags = imost::ablation::slurm::SlurmConfig {
+                    partition,
+                    time,
+                    cpus: cpus_per_task,
+                    memory: mem,
+                    max_running,
+                    extra: sbatch,
+                };
+                return to_slurm(&ablation, &dir, &out, full, &look_at, textures.as_deref(), &flags, submit, resubmit);
+            }
             let options = imost::ablation::AblationOptions { out: out.clone(), jobs, full, quiet, look_at, textures };
+            if plan {
+                println!("index\tvariant\tpoint\tseed\twalk\tfolder");
+                for (i, run) in imost::ablation::plan_of(&ablation, &options)?.iter().enumerate() {
+                    println!(
+                        "{i}\t{}\t{}\t{}\t{}\t{}",
+                        run.variant,
+                        run.point,
+                        run.seed,
+                        run.walk_name,
+                        run.dir.display()
+                    );
+                }
+                return Ok(());
+            }
+            let selection = match (task, shard) {
+                (Some(task), _) => Some(imost::ablation::Selection::Task(task)),
+                (None, Some((index, count))) => Some(imost::ablation::Selection::Shard { index, count }),
+                (None, None) => None,
+            };
+            if let Some(selection) = selection {
+                let runs = imost::ablation::ablate_part(&ablation, &options, selection)?;
+                let ran = runs.iter().filter(|r| !r.reused).count();
+                println!(
+                    "{}: {} runs, {ran} of them run now, {} found finished",
+                    out.display(),
+                    runs.len(),
+                    runs.len() - ran
+                );
+                return Ok(());
+            }
+            if merge {
+                let merged = imost::ablation::merge(&ablation, &options)?;
+                print!("{}", merged.outcome.summary.markdown());
+                for (i, run, why) in &merged.unfinished {
+                    eprintln!(
+                        "not merged: run {i} ({} / {} / seed {} / {}): {why}",
+                        run.variant, run.point, run.seed, run.walk_name
+                    );
+                }
+                println!(
+                    "results: {} ({} runs merged, {} not finished)",
+                    out.display(),
+                    merged.outcome.runs.len(),
+                    merged.unfinished.len()
+                );
+                if !merged.unfinished.is_empty() {
+                    anyhow::bail!("{} of the plan's runs are not finished (listed above)", merged.unfinished.len());
+                }
+                return Ok(());
+            }
             let outcome = imost::ablation::ablate(&ablation, &options)?;
             print!("{}", outcome.summary.markdown());
             println!(
@@ -423,5 +547,91 @@ fn run_and_print(config: &PipelineConfig, text: &str, walk: &Path, options: &Run
     let report = run(config, &walk, options)?;
     print!("{}", report.summary());
     println!("results: {}", options.out.display());
+    Ok(())
+}
+
+/// `--shard I/N`: two whole numbers, I below N.
+fn parse_shard(text: &str) -> Result<(usize, usize), String> {
+    let (index, count) = text.split_once('/').ok_or_else(|| format!("expected I/N (such as 0/4), found `{text}`"))?;
+    let parse = |part: &str| part.trim().parse::<usize>().map_err(|e| format!("`{part}` in `{text}`: {e}"));
+    let (index, count) = (parse(index)?, parse(count)?);
+    if index >= count {
+        return Err(format!("I must be below N (0/{count} … {}/{count}), found `{text}`", count.saturating_sub(1)));
+    }
+    Ok((index, count))
+}
+
+/// `imost ablate --slurm <dir>`: the job array and merge scripts, submitted with
+/// `--submit` (every run) or `--resubmit` (the runs not finished in `out`).
+#[allow(clippy::too_many_arguments)]
+fn to_slurm(
+    ablation: &Path,
+    dir: &Path,
+    out: &Path,
+    full: bool,
+    look_at: &[PathBuf],
+    textures: Option<&Path>,
+    flags: &imost::ablation::slurm::SlurmConfig,
+    submit: bool,
+    resubmit: bool,
+) -> anyhow::Result<()> {
+    use imost::ablation::slurm::{Invocation, submit as submit_scripts, write_scripts};
+    let config = imost::ablation::AblationConfig::from_file(ablation)?;
+    // Tasks start elsewhere: every path they are given is absolute.
+    let absolute = |path: &Path| std::path::absolute(path).with_context(|| format!("{}", path.display()));
+    let out = absolute(out)?;
+    let mut arguments = vec!["--out".to_owned(), out.display().to_string()];
+    if full {
+        arguments.push("--full".to_owned());
+    }
+    if let Some(textures) = textures {
+        arguments.extend(["--textures".to_owned(), absolute(textures)?.display().to_string()]);
+    }
+    if !look_at.is_empty() {
+        arguments.push("--look-at".to_owned());
+        for picture in look_at {
+            arguments.push(absolute(picture)?.display().to_string());
+        }
+    }
+    let options = imost::ablation::AblationOptions {
+        out: out.clone(),
+        jobs: 1,
+        full,
+        quiet: true,
+        look_at: look_at.to_vec(),
+        textures: textures.map(Path::to_path_buf),
+    };
+    let runs = imost::ablation::plan_of(ablation, &options)?.len();
+    let invocation = Invocation {
+        binary: std::env::current_exe().context("the imost binary's own path")?,
+        ablation: absolute(ablation)?,
+        arguments,
+    };
+    let resources = config.slurm.overridden_by(flags);
+    let scripts = write_scripts(dir, &config.name, runs, &invocation, &resources)?;
+    println!("wrote {} ({runs} tasks) and {}", scripts.array.display(), scripts.merge.display());
+    if !(submit || resubmit) {
+        println!(
+            "submit with: imost ablate {} --out {} --slurm {} --submit",
+            ablation.display(),
+            out.display(),
+            dir.display()
+        );
+        return Ok(());
+    }
+    let indices: Option<Vec<usize>> = if resubmit {
+        Some(imost::ablation::unfinished_runs(ablation, &options)?.into_iter().map(|(i, _, _)| i).collect())
+    } else {
+        None
+    };
+    let submitted = submit_scripts(&scripts, indices.as_deref(), resources.max_running)?;
+    println!(
+        "submitted array job {} ({} tasks) and merge job {} after it; watch with: squeue -j {},{}",
+        submitted.array,
+        submitted.indices.len(),
+        submitted.merge,
+        submitted.array,
+        submitted.merge
+    );
     Ok(())
 }

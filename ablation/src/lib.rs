@@ -25,6 +25,7 @@
 //! a run whose folder already holds the same config and a `metrics.json` is not redone.
 
 mod plots;
+pub mod slurm;
 pub mod stats;
 mod summary;
 
@@ -64,6 +65,9 @@ pub struct AblationConfig {
     /// training and draws with both maps; `plots/look-at.png` shows them per variant.
     #[serde(default)]
     pub look_at: Vec<PathBuf>,
+    /// The job array's resources when the ablation goes to Slurm (`--slurm`).
+    #[serde(default)]
+    pub slurm: slurm::SlurmConfig,
 }
 
 fn default_seeds() -> Vec<u64> {
@@ -397,9 +401,20 @@ pub fn ablate(ablation_file: &Path, options: &AblationOptions) -> Result<Ablatio
 /// The walks' folders, in [`AblationConfig::walk_names`] order: the given one, or the
 /// built-in walk rendered into `out/walk`, or the family's walks into `out/walks/<name>`.
 fn prepare_walks(config: &AblationConfig, ablation_dir: &Path, options: &AblationOptions) -> Result<Vec<PathBuf>> {
+    (0..config.walk_names().len()).map(|walk| prepare_walk(config, ablation_dir, options, walk)).collect()
+}
+
+/// The folder of walk `walk` (an index into [`AblationConfig::walk_names`]), rendered
+/// first if it is a built-in or family walk not rendered yet.
+fn prepare_walk(
+    config: &AblationConfig,
+    ablation_dir: &Path,
+    options: &AblationOptions,
+    walk: usize,
+) -> Result<PathBuf> {
     let source = &config.walk;
     if let Some(path) = &source.path {
-        return Ok(vec![ablation_dir.join(path)]);
+        return Ok(ablation_dir.join(path));
     }
     if source.family.is_some() {
         if let Some(dir) = &options.textures {
@@ -407,10 +422,158 @@ fn prepare_walks(config: &AblationConfig, ablation_dir: &Path, options: &Ablatio
         }
         let folder = options.out.join("walks");
         std::fs::create_dir_all(&folder).map_err(|e| Error::io(&folder, e))?;
-        return config.walk_names().iter().map(|name| render_walk(source, name, &folder.join(name), options)).collect();
+        let names = config.walk_names();
+        return render_walk(source, &names[walk], &folder.join(&names[walk]), options);
     }
     let name = source.builtin.as_deref().unwrap_or_default();
-    Ok(vec![render_walk(source, name, &options.out.join("walk"), options)?])
+    render_walk(source, name, &options.out.join("walk"), options)
+}
+
+/// Which runs of the plan `--task` and `--shard` run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Selection {
+    /// The run of this index in the plan (`--task i`).
+    Task(usize),
+    /// Every run whose index leaves `index` when divided by `count` (`--shard i/n`).
+    Shard { index: usize, count: usize },
+}
+
+impl Selection {
+    /// Whether run `i` of the plan is selected.
+    pub fn selects(&self, i: usize) -> bool {
+        match *self {
+            Self::Task(task) => i == task,
+            Self::Shard { index, count } => i % count == index,
+        }
+    }
+}
+
+/// The ablation's plan (`imost ablate --plan`): every run, in the order of [`plan`], with
+/// its folder in `options.out`. Deterministic: the same file gives the same list.
+pub fn plan_of(ablation_file: &Path, options: &AblationOptions) -> Result<Vec<PlannedRun>> {
+    let config = AblationConfig::from_file(ablation_file)?;
+    plan(&config, ablation_file.parent().unwrap_or_else(|| Path::new(".")), &options.out)
+}
+
+/// Runs the runs `selection` picks (`--task`, `--shard`), rendering only the walks they
+/// need, and writes no report (`--merge` does, once every part has run). A run found
+/// finished is not redone. Returns the selected runs in plan order.
+pub fn ablate_part(ablation_file: &Path, options: &AblationOptions, selection: Selection) -> Result<Vec<FinishedRun>> {
+    let config = AblationConfig::from_file(ablation_file)?;
+    let dir = ablation_file.parent().unwrap_or_else(|| Path::new("."));
+    let planned = plan(&config, dir, &options.out)?;
+    let selected: Vec<PlannedRun> =
+        planned.into_iter().enumerate().filter(|(i, _)| selection.selects(*i)).map(|(_, run)| run).collect();
+    if let Selection::Task(task) = selection
+        && selected.is_empty()
+    {
+        return Err(Error::InvalidInput(format!(
+            "{}: --task {task} is past the plan's last run ({} runs; see --plan)",
+            ablation_file.display(),
+            plan(&config, dir, &options.out)?.len()
+        )));
+    }
+    std::fs::create_dir_all(&options.out).map_err(|e| Error::io(&options.out, e))?;
+    // Only the walks the selected runs need; the rest are left for their own tasks.
+    let mut walks: Vec<Option<Walk>> = (0..config.walk_names().len()).map(|_| None).collect();
+    for run in &selected {
+        if walks[run.walk].is_none() {
+            walks[run.walk] = Some(Walk::open(&prepare_walk(&config, dir, options, run.walk)?)?);
+        }
+    }
+    let look_at: Vec<PathBuf> = config.look_at.iter().map(|p| dir.join(p)).chain(options.look_at.clone()).collect();
+    let mut finished = Vec::with_capacity(selected.len());
+    for run in selected {
+        let Some(walk) = &walks[run.walk] else { continue };
+        let report = match finished_before(&run, &look_at) {
+            Some(report) => FinishedRun { plan: run, report, reused: true },
+            None => {
+                let report = run_one(walk, &run, &look_at).map_err(|error| {
+                    Error::InvalidInput(format!(
+                        "run {} / {} / seed {} / walk {} failed: {error}",
+                        run.variant, run.point, run.seed, run.walk_name
+                    ))
+                })?;
+                FinishedRun { plan: run, report, reused: false }
+            }
+        };
+        finished.push(report);
+    }
+    Ok(finished)
+}
+
+/// What `--merge` found: the report of the finished runs, and the plan's runs that are
+/// not finished with their index and what their folder shows.
+#[derive(Debug)]
+pub struct MergeOutcome {
+    pub outcome: AblationOutcome,
+    pub unfinished: Vec<(usize, PlannedRun, Unfinished)>,
+}
+
+type Unfinisheds = Vec<(usize, PlannedRun, Unfinished)>;
+
+/// The plan's runs found finished in `options.out`, and the others with their index.
+fn progress(config: &AblationConfig, dir: &Path, options: &AblationOptions) -> Result<(Vec<FinishedRun>, Unfinisheds)> {
+    let look_at: Vec<PathBuf> = config.look_at.iter().map(|p| dir.join(p)).chain(options.look_at.clone()).collect();
+    let mut finished = Vec::new();
+    let mut unfinished = Vec::new();
+    for (i, run) in plan(config, dir, &options.out)?.into_iter().enumerate() {
+        match finished_before(&run, &look_at) {
+            Some(report) => finished.push(FinishedRun { plan: run, report, reused: true }),
+            None => {
+                let started = std::fs::read_to_string(run.dir.join("config.toml")).is_ok_and(|c| c == run.config_text);
+                unfinished.push((i, run, if started { Unfinished::Failed } else { Unfinished::Missing }));
+            }
+        }
+    }
+    Ok((finished, unfinished))
+}
+
+/// The plan's runs not finished in `options.out` (what `--resubmit` submits again).
+pub fn unfinished_runs(ablation_file: &Path, options: &AblationOptions) -> Result<Unfinisheds> {
+    let config = AblationConfig::from_file(ablation_file)?;
+    Ok(progress(&config, ablation_file.parent().unwrap_or_else(|| Path::new(".")), options)?.1)
+}
+
+/// Why a planned run is not in a merge.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Unfinished {
+    /// No folder, or one of another config: never started here.
+    Missing,
+    /// Its folder holds its config but no metrics: it failed, was killed or still runs.
+    Failed,
+}
+
+impl std::fmt::Display for Unfinished {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Missing => "missing (never started)",
+            Self::Failed => "failed or still running (its config, no metrics)",
+        })
+    }
+}
+
+/// `imost ablate --merge`: writes `report.md`, the CSVs, the JSON and the plots from the
+/// runs found finished in `options.out`, as a local ablation does, and names the rest.
+/// Runs nothing; renders a walk only if no task rendered it.
+pub fn merge(ablation_file: &Path, options: &AblationOptions) -> Result<MergeOutcome> {
+    let config = AblationConfig::from_file(ablation_file)?;
+    let dir = ablation_file.parent().unwrap_or_else(|| Path::new("."));
+    let (finished, unfinished) = progress(&config, dir, options)?;
+    if finished.is_empty() {
+        return Err(Error::InvalidInput(format!(
+            "{}: no finished run to merge (run the tasks first; see --plan)",
+            options.out.display()
+        )));
+    }
+    let walks = prepare_walks(&config, dir, options)?
+        .iter()
+        .map(|walk_dir| Walk::open(walk_dir))
+        .collect::<Result<Vec<_>>>()?;
+    let summary = Summary::new(&config, &walks, &finished, options);
+    summary.write(&options.out, &finished)?;
+    plots::write_all(&options.out, &summary, &finished)?;
+    Ok(MergeOutcome { outcome: AblationOutcome { summary, runs: finished }, unfinished })
 }
 
 /// The built-in walk `name` rendered into `walk_dir` (once; a folder rendered with other
@@ -439,15 +602,27 @@ fn render_walk(source: &WalkSource, name: &str, walk_dir: &Path, options: &Ablat
             stamp_path.display()
         )));
     }
-    let staging = walk_dir.with_extension("rendering");
+    // Tasks of one ablation may start at once on a shared file system (`--task`): each
+    // renders into a folder of its own, writes the stamp, then renames; the first rename
+    // wins and the others find the walk there, stamped, and drop theirs.
+    static RENDERS: AtomicUsize = AtomicUsize::new(0);
+    let render = RENDERS.fetch_add(1, Ordering::SeqCst);
+    let staging = walk_dir.with_extension(format!("rendering-{}-{render}", std::process::id()));
     if staging.exists() {
         std::fs::remove_dir_all(&staging).map_err(|e| Error::io(&staging, e))?;
     }
     imost_sim::builtin_walk_with(name, textures)?
         .scaled(source.width, source.height, scale)
         .render(&staging, options.textures.as_deref())?;
-    std::fs::rename(&staging, &walk_dir).map_err(|e| Error::io(&walk_dir, e))?;
     imost_pipeline::report::write_atomically(&stamp_path, stamp.as_bytes())?;
+    if let Err(error) = std::fs::rename(&staging, &walk_dir) {
+        let rendered_by_another = walk_dir.join("walk.toml").is_file()
+            && std::fs::read_to_string(&stamp_path).is_ok_and(|found| found == stamp);
+        std::fs::remove_dir_all(&staging).map_err(|e| Error::io(&staging, e))?;
+        if !rendered_by_another {
+            return Err(Error::io(&walk_dir, error));
+        }
+    }
     Ok(walk_dir)
 }
 

@@ -5,10 +5,12 @@
 
 use std::path::{Path, PathBuf};
 
-use imost::ablation::{AblationConfig, AblationOptions, ablate, plan};
+use imost::ablation::{
+    AblationConfig, AblationOptions, Selection, Unfinished, ablate, ablate_part, merge, plan, plan_of,
+};
 use imost::report::RunReport;
 
-use crate::common::repo_file;
+use crate::common::{first_difference, repo_file, results_without_timings};
 
 /// A small walk (2 train frames and 2 test frames per scene at 64×48), a fast variant
 /// (FIFO + WVN's MLP on footprint labels) and an ablation over it with two seeds and a
@@ -313,4 +315,62 @@ fn a_family_ablation_on_the_fetched_set_renders_its_walks_of_it_and_keeps_the_se
     // A folder of one set refuses the other, naming its stamp.
     let error = ablate(&ablation, &options(&fetched_out, 1)).unwrap_err().to_string();
     assert!(error.contains("rendered with other settings") && error.contains("test-0.stamp.toml"), "{error}");
+}
+
+#[test]
+fn tasks_in_any_order_and_at_once_merge_into_the_local_ablation_s_numbers() {
+    let dir = tempfile::tempdir().unwrap();
+    setup(dir.path());
+    let ablation = dir.path().join("family.toml");
+    std::fs::write(
+        &ablation,
+        "name = \"family\"\nseeds = [0, 1]\n[walk]\nfamily = \"validation\"\nfamily_seeds = [1, 2]\nwidth = 48\n\
+         height = 36\nframes_scale = 0.03\n[[variant]]\nconfig = \"fast.toml\"\n",
+    )
+    .unwrap();
+    let local = dir.path().join("local");
+    ablate(&ablation, &options(&local, 2)).unwrap();
+
+    let out = dir.path().join("tasks");
+    let planned = plan_of(&ablation, &options(&out, 1)).unwrap();
+    let names: Vec<(u64, &str)> = planned.iter().map(|r| (r.seed, r.walk_name.as_str())).collect();
+    assert_eq!(names, [(0, "validation-1"), (0, "validation-2"), (1, "validation-1"), (1, "validation-2")]);
+    assert_eq!(plan_of(&ablation, &options(&out, 1)).unwrap().len(), 4, "the plan is deterministic");
+    // Two tasks of the same walk at once: it is rendered once, safely.
+    std::thread::scope(|scope| {
+        for task in [3, 1] {
+            let (ablation, out) = (&ablation, &out);
+            scope.spawn(move || ablate_part(ablation, &options(out, 1), Selection::Task(task)).unwrap());
+        }
+    });
+    assert!(out.join("walks/validation-2/walk.toml").is_file());
+    assert!(!out.join("walks/validation-1").exists(), "a walk no task needed was rendered");
+    let leftovers: Vec<_> = std::fs::read_dir(out.join("walks"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains("rendering"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+    let message = ablate_part(&ablation, &options(&out, 1), Selection::Task(4)).unwrap_err().to_string();
+    assert!(message.contains("--task 4") && message.contains("4 runs"), "{message}");
+
+    // Run 0 started and died (its config, no metrics); run 2 never started.
+    std::fs::create_dir_all(&planned[0].dir).unwrap();
+    std::fs::write(planned[0].dir.join("config.toml"), &planned[0].config_text).unwrap();
+    let partial = merge(&ablation, &options(&out, 1)).unwrap();
+    let unfinished: Vec<(usize, Unfinished)> = partial.unfinished.iter().map(|(i, _, why)| (*i, *why)).collect();
+    assert_eq!(unfinished, [(0, Unfinished::Failed), (2, Unfinished::Missing)]);
+    assert_eq!(partial.outcome.runs.len(), 2);
+    assert!(out.join("report.md").is_file());
+
+    // The missing half as a shard, then the merge: the local ablation's numbers.
+    let shard = ablate_part(&ablation, &options(&out, 1), Selection::Shard { index: 0, count: 2 }).unwrap();
+    assert_eq!(
+        shard.iter().map(|r| r.plan.dir.clone()).collect::<Vec<_>>(),
+        [planned[0].dir.clone(), planned[2].dir.clone()]
+    );
+    let merged = merge(&ablation, &options(&out, 1)).unwrap();
+    assert!(merged.unfinished.is_empty());
+    let (tasks, local) = (results_without_timings(&out), results_without_timings(&local));
+    assert_eq!(first_difference(&tasks, &local, ""), None);
 }

@@ -280,6 +280,27 @@ fn ablate_runs_an_ablation_file_and_refuses_bad_options() {
 
     let message = assert_clean_failure(&imost(&[&args[..], &["--jobs", "0"]].concat()));
     assert!(message.contains("--jobs must be at least 1"), "{message}");
+
+    // The cluster workflow's steps: the plan, one task, the merge; a bad shard.
+    let parts = dir.path().join("parts");
+    let parts_args = ["ablate", ablation.to_str().unwrap(), "--out", parts.to_str().unwrap(), "--quiet"];
+    let output = imost(&[&parts_args[..], &["--plan"]].concat());
+    let plan = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success() && plan.lines().count() == 2, "{plan}");
+    assert!(plan.lines().nth(1).unwrap().starts_with("0\twvn-fifo\tbase\t0\t"), "{plan}");
+    let output = imost(&[&parts_args[..], &["--merge"]].concat());
+    assert!(assert_clean_failure(&output).contains("no finished run to merge"));
+    let output = imost(&[&parts_args[..], &["--task", "0"]].concat());
+    assert!(output.status.success(), "{}", stderr(&output));
+    let output = imost(&[&parts_args[..], &["--merge"]].concat());
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(String::from_utf8_lossy(&output.stdout).contains("(1 runs merged, 0 not finished)"));
+    assert!(std::fs::read_to_string(parts.join("report.md")).unwrap().contains("| wvn-fifo |"));
+    for (shard, expected) in [("2/2", "I must be below N"), ("1", "expected I/N"), ("a/2", "`a` in `a/2`")] {
+        let output = imost(&[&parts_args[..], &["--shard", shard]].concat());
+        assert_eq!(output.status.code(), Some(2), "clap refuses a bad --shard");
+        assert!(stderr(&output).contains(expected), "{shard}: {}", stderr(&output));
+    }
     // The walk in the folder was rendered at 64×48: other settings are refused, not overwritten.
     std::fs::write(&ablation, std::fs::read_to_string(&ablation).unwrap().replace("width = 64", "width = 80")).unwrap();
     let message = assert_clean_failure(&imost(&args));

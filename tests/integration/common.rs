@@ -44,3 +44,43 @@ pub fn edit_line(path: &Path, line: usize, edit: impl Fn(&str) -> String) {
         text.lines().enumerate().map(|(i, l)| if i + 1 == line { edit(l) } else { l.to_owned() }).collect();
     std::fs::write(path, lines.join("\n") + "\n").expect("writable");
 }
+
+/// `results.json` of the results folder `out` without what depends on the machine's
+/// speed or on how it was run (timings, frames/s, jobs), its own folder written `OUT`.
+pub fn results_without_timings(out: &Path) -> serde_json::Value {
+    fn strip(value: serde_json::Value) -> serde_json::Value {
+        let timing = |name: &str| name.contains("seconds") || name.contains("per_second") || name == "jobs";
+        match value {
+            serde_json::Value::Object(map) => {
+                map.into_iter().filter(|(key, _)| !timing(key)).map(|(key, value)| (key, strip(value))).collect()
+            }
+            // A summary's metrics are [name, statistics] pairs.
+            serde_json::Value::Array(items) => items
+                .into_iter()
+                .filter(|item| !item.get(0).and_then(|name| name.as_str()).is_some_and(timing))
+                .map(strip)
+                .collect(),
+            other => other,
+        }
+    }
+    let text = std::fs::read_to_string(out.join("results.json")).unwrap().replace(&out.display().to_string(), "OUT");
+    strip(serde_json::from_str(&text).unwrap())
+}
+
+/// The first place where `a` and `b` differ, as a JSON path, if any.
+pub fn first_difference(a: &serde_json::Value, b: &serde_json::Value, path: &str) -> Option<String> {
+    use serde_json::Value::{Array, Object};
+    match (a, b) {
+        (Object(x), Object(y)) => {
+            let keys: std::collections::BTreeSet<&String> = x.keys().chain(y.keys()).collect();
+            keys.into_iter().find_map(|k| match (x.get(k), y.get(k)) {
+                (Some(u), Some(v)) => first_difference(u, v, &format!("{path}.{k}")),
+                _ => Some(format!("{path}.{k} (only on one side)")),
+            })
+        }
+        (Array(x), Array(y)) if x.len() == y.len() => {
+            x.iter().zip(y).enumerate().find_map(|(i, (u, v))| first_difference(u, v, &format!("{path}[{i}]")))
+        }
+        _ => (a != b).then(|| format!("{path}: {a} against {b}")),
+    }
+}

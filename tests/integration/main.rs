@@ -15,3 +15,4 @@ mod pipeline;
 mod plugin;
 mod predict;
 mod resolution;
+mod slurm;

@@ -132,8 +132,12 @@ fn copy_workspace(to: &Path) {
         .stdout(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    std::io::Write::write_all(&mut tar.stdin.take().unwrap(), files.as_bytes()).unwrap();
+    // The list is written from a thread of its own while the second tar reads the
+    // archive: written first, a list longer than a pipe's buffer deadlocks both tars.
+    let mut list = tar.stdin.take().unwrap();
+    let writer = std::thread::spawn(move || std::io::Write::write_all(&mut list, files.as_bytes()));
     let untar = Command::new("tar").arg("-C").arg(to).arg("-xf").arg("-").stdin(tar.stdout.take().unwrap()).status();
+    writer.join().expect("the list's writer").expect("the list reaches tar");
     assert!(tar.wait().unwrap().success() && untar.unwrap().success(), "copying the workspace");
 }
 

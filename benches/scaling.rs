@@ -56,7 +56,8 @@ fn stage_costs(walk: &Walk, working_width: &str, frames: usize) -> [f64; STAGES.
     let step = (train.len() / frames.max(1)).max(1);
     let mut times: Vec<Vec<f64>> = vec![Vec::new(); STAGES.len()];
     let mut rng = rng_for(0, "bench.scaling");
-    for (i, frame) in train.iter().enumerate().step_by(step).take(frames) {
+    // The first frame warms the components up (allocations, thread pools) and is not timed.
+    for (k, (i, frame)) in train.iter().enumerate().step_by(step).take(frames + 1).enumerate() {
         let (image, decode) = timed(|| walk.load_image(frame).expect("a readable image"));
         let (width, height) = config.resolution.working_size(image.width(), image.height());
         let (working, downscale) = timed(|| (width != image.width()).then(|| area_image(&image, width, height)));
@@ -94,6 +95,9 @@ fn stage_costs(walk: &Walk, working_width: &str, frames: usize) -> [f64; STAGES.
             let (w, h) = (image.width() as usize, image.height() as usize);
             (refined.width() != w).then(|| resize_plane(refined.values(), refined.width(), refined.height(), w, h))
         });
+        if k == 0 {
+            continue;
+        }
         for (list, seconds) in
             times.iter_mut().zip([decode, downscale, extract, annotate, node, predict, refine, upsample])
         {
@@ -176,27 +180,32 @@ fn main() {
          frame; ×320 is the total's ratio to 320×240 in the same run. {} threads available.\n",
         std::thread::available_parallelism().map_or(1, |n| n.get())
     ));
+    const MODES: [(&str, &str); 2] = [("at the input's size", "\"input\""), ("at working width 320", "320")];
     let mut stage_table = Vec::new();
-    for (mode, working_width) in [("at the input's size", "\"input\""), ("at working width 320", "320")] {
+    for &(w, h) in &SIZES {
+        let dir = tempfile::tempdir().expect("a scratch folder");
+        // Train frames as close as the walk's quarter has them, so that each timed frame
+        // has the footprints of the poses after it.
+        imost::sim::builtin_walk("five-scenes")
+            .expect("the built-in walk")
+            .scaled(w, h, 0.25)
+            .render(dir.path(), None)
+            .expect("the simulator renders");
+        let walk = Walk::open(dir.path()).expect("a readable walk");
+        for (mode, working_width) in MODES {
+            let costs = stage_costs(&walk, working_width, frames);
+            stage_table.push((mode, (w, h), costs, costs.iter().sum::<f64>()));
+        }
+    }
+    for (mode, _) in MODES {
         emit(format!("## Stages, {mode}\n"));
         emit(format!("| input | {} | total | ×320 |", STAGES.join(" | ")));
         emit(format!("|---|{}---|---|", "---|".repeat(STAGES.len())));
-        let mut reference = None;
-        for &(w, h) in &SIZES {
-            let dir = tempfile::tempdir().expect("a scratch folder");
-            // Enough frames that `frames` train frames are spread over every scene.
-            imost::sim::builtin_walk("five-scenes")
-                .expect("the built-in walk")
-                .scaled(w, h, 0.05)
-                .render(dir.path(), None)
-                .expect("the simulator renders");
-            let walk = Walk::open(dir.path()).expect("a readable walk");
-            let costs = stage_costs(&walk, working_width, frames);
-            let total: f64 = costs.iter().sum();
-            let reference = *reference.get_or_insert(total);
+        let rows: Vec<&StageRow> = stage_table.iter().filter(|r| r.0 == mode).collect();
+        let reference = rows.first().map_or(1.0, |r| r.3);
+        for (_, (w, h), costs, total) in rows {
             let cells: Vec<String> = costs.iter().map(|ms| format!("{ms:.1}")).collect();
             emit(format!("| {w}×{h} | {} | {total:.1} | {:.2} |", cells.join(" | "), total / reference));
-            stage_table.push((mode, (w, h), costs, total));
         }
         emit(String::new());
     }
@@ -272,7 +281,14 @@ fn draw_panels(
         .x_label_area_size(35)
         .y_label_area_size(50)
         .build_cartesian_2d((0.05f64..1.5).log_scale(), (0.01f64..max_ms * 1.5).log_scale())?;
-    chart.configure_mesh().x_desc("megapixels").y_desc("ms per frame").draw()?;
+    chart
+        .configure_mesh()
+        .x_labels(6)
+        .x_label_formatter(&|v| format!("{v:.2}"))
+        .y_label_formatter(&|v| format!("{v}"))
+        .x_desc("megapixels")
+        .y_desc("ms per frame")
+        .draw()?;
     let at_input: Vec<&StageRow> = stages.iter().filter(|r| r.0.starts_with("at the input")).collect();
     let default: Vec<&StageRow> = stages.iter().filter(|r| !r.0.starts_with("at the input")).collect();
     for (s, stage) in STAGES.iter().enumerate() {
@@ -299,7 +315,13 @@ fn draw_panels(
         .x_label_area_size(35)
         .y_label_area_size(50)
         .build_cartesian_2d((1f64..100.0).log_scale(), (0.1f64..max_us * 1.5).log_scale())?;
-    chart.configure_mesh().x_desc("clusters").y_desc("µs").draw()?;
+    chart
+        .configure_mesh()
+        .x_labels(6)
+        .x_label_formatter(&|v| format!("{v:.0}"))
+        .x_desc("clusters")
+        .y_desc("µs")
+        .draw()?;
     chart
         .draw_series(LineSeries::new(idm.iter().map(|p| (p.0, p.1)), BLUE.stroke_width(2)))?
         .label("insert")
@@ -317,7 +339,13 @@ fn draw_panels(
         .x_label_area_size(35)
         .y_label_area_size(50)
         .build_cartesian_2d((1f64..32.0).log_scale(), (0.1f64..max_step * 1.5).log_scale())?;
-    chart.configure_mesh().x_desc("nodes per batch (1024 px each)").y_desc("ms per step").draw()?;
+    chart
+        .configure_mesh()
+        .x_labels(6)
+        .x_label_formatter(&|v| format!("{v:.0}"))
+        .x_desc("nodes per batch (1024 px each)")
+        .y_desc("ms per step")
+        .draw()?;
     chart.draw_series(LineSeries::new(steps.iter().copied(), MAGENTA.stroke_width(2)))?;
     root.present()?;
     Ok(())

@@ -601,7 +601,7 @@ fn to_slurm(
         look_at: look_at.to_vec(),
         textures: textures.map(Path::to_path_buf),
     };
-    let runs = imost::ablation::plan_of(ablation, &options)?.len();
+    let runs = imost::ablation::plan(&config, ablation.parent().unwrap_or_else(|| Path::new(".")), &out)?.len();
     let invocation = Invocation {
         binary: std::env::current_exe().context("the imost binary's own path")?,
         ablation: absolute(ablation)?,

@@ -383,14 +383,14 @@ impl AblationOutcome {
 /// the folder with the same config are reused.
 pub fn ablate(ablation_file: &Path, options: &AblationOptions) -> Result<AblationOutcome> {
     let config = AblationConfig::from_file(ablation_file)?;
-    let dir = ablation_file.parent().unwrap_or_else(|| Path::new("."));
+    let dir = ablation_dir(ablation_file);
     std::fs::create_dir_all(&options.out).map_err(|e| Error::io(&options.out, e))?;
     let planned = plan(&config, dir, &options.out)?;
     let walks = prepare_walks(&config, dir, options)?
         .iter()
         .map(|walk_dir| Walk::open(walk_dir))
         .collect::<Result<Vec<_>>>()?;
-    let look_at: Vec<PathBuf> = config.look_at.iter().map(|p| dir.join(p)).chain(options.look_at.clone()).collect();
+    let look_at = look_at_of(&config, dir, options);
     let finished = execute(&walks, planned, options, &look_at)?;
     let summary = Summary::new(&config, &walks, &finished, options);
     summary.write(&options.out, &finished)?;
@@ -452,7 +452,25 @@ impl Selection {
 /// its folder in `options.out`. Deterministic: the same file gives the same list.
 pub fn plan_of(ablation_file: &Path, options: &AblationOptions) -> Result<Vec<PlannedRun>> {
     let config = AblationConfig::from_file(ablation_file)?;
-    plan(&config, ablation_file.parent().unwrap_or_else(|| Path::new(".")), &options.out)
+    plan(&config, ablation_dir(ablation_file), &options.out)
+}
+
+/// The folder an ablation file's paths are relative to.
+fn ablation_dir(ablation_file: &Path) -> &Path {
+    ablation_file.parent().unwrap_or_else(|| Path::new("."))
+}
+
+/// The pictures every run looks at: the file's `look_at` and `--look-at`.
+fn look_at_of(config: &AblationConfig, ablation_dir: &Path, options: &AblationOptions) -> Vec<PathBuf> {
+    config.look_at.iter().map(|p| ablation_dir.join(p)).chain(options.look_at.clone()).collect()
+}
+
+/// A run's failure, naming the run.
+fn run_failed(plan: &PlannedRun, error: &Error) -> Error {
+    Error::InvalidInput(format!(
+        "run {} / {} / seed {} / walk {} failed: {error}",
+        plan.variant, plan.point, plan.seed, plan.walk_name
+    ))
 }
 
 /// Runs the runs `selection` picks (`--task`, `--shard`), rendering only the walks they
@@ -460,17 +478,17 @@ pub fn plan_of(ablation_file: &Path, options: &AblationOptions) -> Result<Vec<Pl
 /// finished is not redone. Returns the selected runs in plan order.
 pub fn ablate_part(ablation_file: &Path, options: &AblationOptions, selection: Selection) -> Result<Vec<FinishedRun>> {
     let config = AblationConfig::from_file(ablation_file)?;
-    let dir = ablation_file.parent().unwrap_or_else(|| Path::new("."));
+    let dir = ablation_dir(ablation_file);
     let planned = plan(&config, dir, &options.out)?;
+    let runs = planned.len();
     let selected: Vec<PlannedRun> =
         planned.into_iter().enumerate().filter(|(i, _)| selection.selects(*i)).map(|(_, run)| run).collect();
     if let Selection::Task(task) = selection
         && selected.is_empty()
     {
         return Err(Error::InvalidInput(format!(
-            "{}: --task {task} is past the plan's last run ({} runs; see --plan)",
+            "{}: --task {task} is past the plan's last run ({runs} runs; see --plan)",
             ablation_file.display(),
-            plan(&config, dir, &options.out)?.len()
         )));
     }
     std::fs::create_dir_all(&options.out).map_err(|e| Error::io(&options.out, e))?;
@@ -481,19 +499,14 @@ pub fn ablate_part(ablation_file: &Path, options: &AblationOptions, selection: S
             walks[run.walk] = Some(Walk::open(&prepare_walk(&config, dir, options, run.walk)?)?);
         }
     }
-    let look_at: Vec<PathBuf> = config.look_at.iter().map(|p| dir.join(p)).chain(options.look_at.clone()).collect();
+    let look_at = look_at_of(&config, dir, options);
     let mut finished = Vec::with_capacity(selected.len());
     for run in selected {
         let Some(walk) = &walks[run.walk] else { continue };
         let report = match finished_before(&run, &look_at) {
             Some(report) => FinishedRun { plan: run, report, reused: true },
             None => {
-                let report = run_one(walk, &run, &look_at).map_err(|error| {
-                    Error::InvalidInput(format!(
-                        "run {} / {} / seed {} / walk {} failed: {error}",
-                        run.variant, run.point, run.seed, run.walk_name
-                    ))
-                })?;
+                let report = run_one(walk, &run, &look_at).map_err(|error| run_failed(&run, &error))?;
                 FinishedRun { plan: run, report, reused: false }
             }
         };
@@ -507,14 +520,15 @@ pub fn ablate_part(ablation_file: &Path, options: &AblationOptions, selection: S
 #[derive(Debug)]
 pub struct MergeOutcome {
     pub outcome: AblationOutcome,
-    pub unfinished: Vec<(usize, PlannedRun, Unfinished)>,
+    pub unfinished: Unfinisheds,
 }
 
-type Unfinisheds = Vec<(usize, PlannedRun, Unfinished)>;
+/// The plan's unfinished runs: index, run, and what its folder shows.
+pub type Unfinisheds = Vec<(usize, PlannedRun, Unfinished)>;
 
 /// The plan's runs found finished in `options.out`, and the others with their index.
 fn progress(config: &AblationConfig, dir: &Path, options: &AblationOptions) -> Result<(Vec<FinishedRun>, Unfinisheds)> {
-    let look_at: Vec<PathBuf> = config.look_at.iter().map(|p| dir.join(p)).chain(options.look_at.clone()).collect();
+    let look_at = look_at_of(config, dir, options);
     let mut finished = Vec::new();
     let mut unfinished = Vec::new();
     for (i, run) in plan(config, dir, &options.out)?.into_iter().enumerate() {
@@ -532,7 +546,7 @@ fn progress(config: &AblationConfig, dir: &Path, options: &AblationOptions) -> R
 /// The plan's runs not finished in `options.out` (what `--resubmit` submits again).
 pub fn unfinished_runs(ablation_file: &Path, options: &AblationOptions) -> Result<Unfinisheds> {
     let config = AblationConfig::from_file(ablation_file)?;
-    Ok(progress(&config, ablation_file.parent().unwrap_or_else(|| Path::new(".")), options)?.1)
+    Ok(progress(&config, ablation_dir(ablation_file), options)?.1)
 }
 
 /// Why a planned run is not in a merge.
@@ -558,7 +572,7 @@ impl std::fmt::Display for Unfinished {
 /// Runs nothing; renders a walk only if no task rendered it.
 pub fn merge(ablation_file: &Path, options: &AblationOptions) -> Result<MergeOutcome> {
     let config = AblationConfig::from_file(ablation_file)?;
-    let dir = ablation_file.parent().unwrap_or_else(|| Path::new("."));
+    let dir = ablation_dir(ablation_file);
     let (finished, unfinished) = progress(&config, dir, options)?;
     if finished.is_empty() {
         return Err(Error::InvalidInput(format!(
@@ -686,10 +700,7 @@ fn execute(
         match slot.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner) {
             Some(Ok(run)) => finished.push(run),
             Some(Err(error)) => {
-                first_error.get_or_insert(Error::InvalidInput(format!(
-                    "run {} / {} / seed {} / walk {} failed: {error}",
-                    plan.variant, plan.point, plan.seed, plan.walk_name
-                )));
+                first_error.get_or_insert(run_failed(plan, &error));
             }
             None => {}
         }

@@ -392,7 +392,8 @@ impl<'w> TestSet<'w> {
             let cached = match cache_for {
                 Some((components, resolution)) if cached_bytes <= FEATURE_CACHE_BYTES => {
                     let image = walk.load_image(frame)?;
-                    let image = Sizes::of(resolution, image.width(), image.height()).image(&image).into_owned();
+                    let sizes = Sizes::of(resolution, image.width(), image.height());
+                    let image = sizes.image(&image);
                     let features = components.extractor.extract(&image)?;
                     cached_bytes += std::mem::size_of_val(features.data());
                     if cached_bytes <= FEATURE_CACHE_BYTES {

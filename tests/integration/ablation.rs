@@ -10,7 +10,7 @@ use imost::ablation::{
 };
 use imost::report::RunReport;
 
-use crate::common::{first_difference, repo_file, results_without_timings};
+use crate::common::{family_ablation, fast_variant, first_difference, repo_file, results_without_timings};
 
 /// A small walk (2 train frames and 2 test frames per scene at 64×48), a fast variant
 /// (FIFO + WVN's MLP on footprint labels) and an ablation over it with two seeds and a
@@ -18,10 +18,7 @@ use crate::common::{first_difference, repo_file, results_without_timings};
 fn setup(dir: &Path) -> PathBuf {
     let walk = dir.join("walk");
     imost::sim::builtin_walk("five-scenes").unwrap().scaled(64, 48, 0.02).render(&walk, None).unwrap();
-    let variant = std::fs::read_to_string(repo_file("configs/wvn-fifo.toml"))
-        .unwrap()
-        .replace("steps_per_frame = 2", "steps_per_frame = 1\npixels_per_node = 128");
-    std::fs::write(dir.join("fast.toml"), variant).unwrap();
+    fast_variant(dir);
     image::RgbImage::from_pixel(90, 60, image::Rgb([90, 140, 60])).save(dir.join("picture.png")).unwrap();
     let ablation = dir.join("ablation.toml");
     std::fs::write(
@@ -196,13 +193,7 @@ fn a_family_ablation_reports_intervals_over_walks_and_paired_tests() {
             .replace("capacity = 150", "capacity = 3"),
     )
     .unwrap();
-    let ablation = dir.path().join("family.toml");
-    std::fs::write(
-        &ablation,
-        "name = \"family\"\nseeds = [0, 1]\n[walk]\nfamily = \"validation\"\nfamily_seeds = [1, 2]\nwidth = 48\n\
-         height = 36\nframes_scale = 0.03\n[[variant]]\nconfig = \"fast.toml\"\n[[variant]]\nconfig = \"small-memory.toml\"\n",
-    )
-    .unwrap();
+    let ablation = family_ablation(dir.path(), "[[variant]]\nconfig = \"small-memory.toml\"\n");
     let out = dir.path().join("out");
     let outcome = ablate(&ablation, &options(&out, 2)).unwrap();
     // 2 variants × 2 seeds × 2 walks, each walk rendered once into walks/.
@@ -320,14 +311,8 @@ fn a_family_ablation_on_the_fetched_set_renders_its_walks_of_it_and_keeps_the_se
 #[test]
 fn tasks_in_any_order_and_at_once_merge_into_the_local_ablation_s_numbers() {
     let dir = tempfile::tempdir().unwrap();
-    setup(dir.path());
-    let ablation = dir.path().join("family.toml");
-    std::fs::write(
-        &ablation,
-        "name = \"family\"\nseeds = [0, 1]\n[walk]\nfamily = \"validation\"\nfamily_seeds = [1, 2]\nwidth = 48\n\
-         height = 36\nframes_scale = 0.03\n[[variant]]\nconfig = \"fast.toml\"\n",
-    )
-    .unwrap();
+    fast_variant(dir.path());
+    let ablation = family_ablation(dir.path(), "");
     let local = dir.path().join("local");
     ablate(&ablation, &options(&local, 2)).unwrap();
 

@@ -7,7 +7,7 @@ use std::process::{Command, Output};
 
 use imost::core::config::{Family, kinds};
 
-use crate::common::{edit_line, repo_file, tiny_walk};
+use crate::common::{edit_line, fast_variant, repo_file, tiny_walk};
 
 fn imost(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_imost")).args(args).output().expect("the binary runs")
@@ -259,10 +259,7 @@ fn a_walk_with_nothing_to_learn_or_score_is_refused_and_nothing_is_written() {
 #[test]
 fn ablate_runs_an_ablation_file_and_refuses_bad_options() {
     let dir = tempfile::tempdir().unwrap();
-    let variant = std::fs::read_to_string(repo_file("configs/wvn-fifo.toml"))
-        .unwrap()
-        .replace("steps_per_frame = 2", "steps_per_frame = 1\npixels_per_node = 128");
-    std::fs::write(dir.path().join("fast.toml"), variant).unwrap();
+    fast_variant(dir.path());
     let ablation = dir.path().join("small.toml");
     std::fs::write(
         &ablation,

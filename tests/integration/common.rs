@@ -32,6 +32,32 @@ pub fn tiny_family_walk(dir: &Path, folder: &str, probes: bool) -> PathBuf {
     walk
 }
 
+/// A fast variant (FIFO + WVN's MLP on footprint labels, one step a frame, 128 pixels a
+/// node) written to `dir/fast.toml`, the ablation tests' variant.
+pub fn fast_variant(dir: &Path) -> PathBuf {
+    let variant = std::fs::read_to_string(repo_file("configs/wvn-fifo.toml"))
+        .expect("the shipped variant")
+        .replace("steps_per_frame = 2", "steps_per_frame = 1\npixels_per_node = 128");
+    let path = dir.join("fast.toml");
+    std::fs::write(&path, variant).expect("a writable folder");
+    path
+}
+
+/// `dir/family.toml`: `fast.toml` (see [`fast_variant`]) on the validation walks 1 and 2
+/// at 48×36 with 3 % of their frames, seeds 0 and 1 (four runs), `extra` appended.
+pub fn family_ablation(dir: &Path, extra: &str) -> PathBuf {
+    let path = dir.join("family.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "name = \"family\"\nseeds = [0, 1]\n[walk]\nfamily = \"validation\"\nfamily_seeds = [1, 2]\nwidth = 48\n\
+             height = 36\nframes_scale = 0.03\n[[variant]]\nconfig = \"fast.toml\"\n{extra}"
+        ),
+    )
+    .expect("a writable folder");
+    path
+}
+
 /// A repository file, by its path from the workspace root.
 pub fn repo_file(relative: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(relative)

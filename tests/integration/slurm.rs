@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
-use crate::common::{first_difference, repo_file, results_without_timings};
+use crate::common::{family_ablation, fast_variant, first_difference, results_without_timings};
 
 /// A one-node Slurm cluster in a temporary folder.
 struct Cluster {
@@ -165,17 +165,8 @@ fn job_ids(stdout: &str) -> (String, String) {
 #[ignore = "needs Slurm: apt-get install -y slurm-wlm munge (CI installs it)"]
 fn an_ablation_as_a_job_array_merges_into_the_local_numbers_and_resubmits_what_failed() {
     let dir = tempfile::tempdir().unwrap();
-    let variant = std::fs::read_to_string(repo_file("configs/wvn-fifo.toml"))
-        .unwrap()
-        .replace("steps_per_frame = 2", "steps_per_frame = 1\npixels_per_node = 128");
-    std::fs::write(dir.path().join("fast.toml"), variant).unwrap();
-    let ablation = dir.path().join("family.toml");
-    std::fs::write(
-        &ablation,
-        "name = \"family\"\nseeds = [0, 1]\n[walk]\nfamily = \"validation\"\nfamily_seeds = [1, 2]\nwidth = 48\n\
-         height = 36\nframes_scale = 0.03\n[[variant]]\nconfig = \"fast.toml\"\n[slurm]\ncpus = 1\nmax_running = 1\n",
-    )
-    .unwrap();
+    fast_variant(dir.path());
+    let ablation = family_ablation(dir.path(), "[slurm]\ncpus = 1\nmax_running = 1\n");
     let imost = |args: &[&str], cluster: Option<&Cluster>| {
         let mut command = Command::new(env!("CARGO_BIN_EXE_imost"));
         if let Some(cluster) = cluster {

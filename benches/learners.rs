@@ -84,6 +84,7 @@ fn main() {
                 FeatureMap::new(d, SIDE, SIDE, (0..d * SIDE * SIDE).map(|_| rng.random_range(-1.0f32..1.0)).collect())
                     .expect("d × 224 × 224");
             let mut reference: Option<(f64, f64)> = None;
+            let mut timings = Vec::new();
             for backend in &backends {
                 let context = BuildContext { seed: 0, feature_channels: d };
                 let mut model: Box<dyn Learner> =
@@ -95,6 +96,7 @@ fn main() {
                 let infer = median(1, 5, || {
                     model.predict(&map).expect("inference on a valid map");
                 });
+                timings.push((backend.as_str().to_owned(), step, infer));
                 let (step_ref, infer_ref) = *reference.get_or_insert((step, infer));
                 println!(
                     "{learner:<10} {d:>4} {:<7} {:>9.2} {:>7.2} {:>10.2} {:>7.2}",
@@ -103,6 +105,15 @@ fn main() {
                     step / step_ref,
                     infer * 1e3,
                     infer / infer_ref
+                );
+            }
+            // Issue 20's kernel target, native against libtorch on the same network.
+            let timing = |name: &str| timings.iter().find(|(b, ..)| b == name).map(|&(_, step, infer)| (step, infer));
+            if let (Some(native), Some(tch)) = (timing("native"), timing("tch")) {
+                println!(
+                    "{learner:<10} {d:>4} native / tch: step {:.2}, inference {:.2}",
+                    native.0 / tch.0,
+                    native.1 / tch.1
                 );
             }
         }

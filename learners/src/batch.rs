@@ -80,6 +80,15 @@ impl PixelBatch {
     }
 }
 
+/// Refuses a map of another width than the learner's `d` channels, or with a non-finite
+/// feature, before inference.
+pub fn check_map(features: &FeatureMap, d: usize) -> imost_core::Result<()> {
+    if features.channels() != d {
+        return Err(Error::shape("feature map", format!("{d} channels"), format!("{} channels", features.channels())));
+    }
+    features.check_finite()
+}
+
 /// Rows per forward pass at inference, to bound memory on large images.
 pub const INFERENCE_CHUNK: usize = 16_384;
 
@@ -91,10 +100,7 @@ pub fn infer_chunked(
     d: usize,
     mut pass: impl FnMut(&[f32], usize) -> imost_core::Result<(Vec<f32>, Vec<f32>)>,
 ) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
-    if features.channels() != d {
-        return Err(Error::shape("feature map", format!("{d} channels"), format!("{} channels", features.channels())));
-    }
-    features.check_finite()?;
+    check_map(features, d)?;
     let rows = features.to_pixel_major();
     let n = features.pixel_count();
     let (mut trav, mut reco) = (Vec::with_capacity(n), Vec::with_capacity(n));

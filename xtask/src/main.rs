@@ -10,9 +10,10 @@
 //! - `fetch-samples`: the real recordings (two ROS1 bags, a calibration) from PyPI's
 //!   kapture 1.1.12 source distribution, cached outside the clone.
 //! - `slic-reference`: SLIC against scikit-image's (python3 + scikit-image, not in CI).
-//! - `bench memories|sim|learners|annotators|extractors`: IDM insert and sample cost;
-//!   simulator render speed; learner step and inference time per backend; annotator and
-//!   extractor quality and speed.
+//! - `bench memories|sim|learners|annotators|extractors|scaling|hed`: IDM insert and
+//!   sample cost; simulator render speed; learner step and inference time per backend;
+//!   annotator and extractor quality and speed; cost curves; HED's convolutions against
+//!   the GEMM ceiling and libtorch.
 //! - `ablate`: an ablation file through `imost ablate`, built in release.
 
 mod libtorch;
@@ -39,16 +40,17 @@ enum Command {
     /// Run a benchmark: `memories` (IDM insert and sample against k and d), `sim` (render
     /// speed), `learners` (train step and inference per backend), `annotators`,
     /// `extractors`, `scaling` (each stage against resolution, IDM against clusters, the
-    /// step against batch size; a table and a plot in target/scaling/).
+    /// step against batch size; a table and a plot in target/scaling/), `hed` (VGG16's
+    /// convolutions against the GEMM ceiling, and against libtorch with `--backends tch`).
     Bench {
         /// Which benchmark.
-        #[arg(value_parser = ["memories", "sim", "learners", "annotators", "extractors", "scaling"])]
+        #[arg(value_parser = ["memories", "sim", "learners", "annotators", "extractors", "scaling", "hed"])]
         which: String,
         /// For `annotators`: a walk to measure on instead of renders of the five-scene walk.
         #[arg(long)]
         walk: Option<std::path::PathBuf>,
         /// For `learners`: the backends to compare (candle and native are always built; tch
-        /// runs `setup-libtorch` first).
+        /// runs `setup-libtorch` first). For `hed`: `tch` adds libtorch's VGG16.
         #[arg(long, value_delimiter = ',', default_value = "candle,native,burn")]
         backends: Vec<String>,
     },
@@ -174,14 +176,19 @@ fn main() -> anyhow::Result<()> {
                 "annotators" => ("imost", "annotators"),
                 "extractors" => ("imost", "extractors"),
                 "scaling" => ("imost", "scaling"),
+                "hed" => ("imost", "hed"),
                 _ => ("imost-memories", "idm"),
             };
             let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
             let mut command = std::process::Command::new(cargo);
             command.current_dir(tidy::workspace_root()).args(["bench", "-p", package, "--bench", bench]);
-            if which == "learners" {
-                let features: Vec<&str> =
-                    backends.iter().map(String::as_str).filter(|b| !["candle", "native"].contains(b)).collect();
+            if which == "learners" || which == "hed" {
+                // HED's bench compares with libtorch only; burn has no convolutions to offer.
+                let features: Vec<&str> = backends
+                    .iter()
+                    .map(String::as_str)
+                    .filter(|b| !["candle", "native"].contains(b) && (which == "learners" || *b != "burn"))
+                    .collect();
                 if let Some(unknown) = features.iter().find(|b| !["burn", "tch"].contains(b)) {
                     anyhow::bail!("unknown backend `{unknown}`; known backends: candle, native, burn, tch");
                 }

@@ -1,11 +1,16 @@
 //! A stack of linear layers with ReLU between them (none after the last), with a
 //! training forward pass that keeps what the backward pass needs, and the backward
-//! pass itself: for y = x·Wᵀ + b, ∂W = ∂yᵀ·x, ∂b = Σ_rows ∂y, ∂x = ∂y·W.
+//! pass itself: for y = x·Wᵀ + b, ∂W = ∂yᵀ·x, ∂b = Σ_rows ∂y, ∂x = ∂y·W. Every product
+//! is `imost_kernels::gemm`, split over the caller's rayon threads, bit for bit one
+//! thread's.
 
+use imost_core::FeatureMap;
 use imost_core::init::LinearInit;
+use imost_kernels::gemm;
+use imost_learners::batch::check_map;
 use imost_learners::weights::{NamedTensor, WeightStack};
-use ndarray::linalg::general_mat_mul;
-use ndarray::{Array1, Array2, ArrayView2, Axis, Zip};
+use ndarray::{Array1, Array2, ArrayView2, Axis, s};
+use rayon::prelude::*;
 
 /// One linear layer: weight out × in (the weights file's layout), bias out.
 #[derive(Debug, Clone, PartialEq)]
@@ -21,9 +26,23 @@ impl Layer {
 
     /// x·Wᵀ + b for rows `x`.
     fn affine(&self, x: ArrayView2<f32>) -> Array2<f32> {
+        // Row by row: ndarray's broadcasting `assign` walks this one column-wise.
         let mut out = Array2::zeros((x.nrows(), self.bias.len()));
-        out.assign(&self.bias);
-        general_mat_mul(1.0, &x, &self.weight.t(), 1.0, &mut out);
+        for mut row in out.rows_mut() {
+            row.assign(&self.bias);
+        }
+        gemm(1.0, x, self.weight.t(), 1.0, out.view_mut());
+        out
+    }
+
+    /// W·x + b for columns `x` (inputs × pixels). Each output is [`Self::affine`]'s bit
+    /// for bit: the product sums the same terms in the same order over the inputs.
+    fn affine_columns(&self, x: ArrayView2<f32>) -> Array2<f32> {
+        let mut out = Array2::zeros((self.bias.len(), x.ncols()));
+        for (mut row, &b) in out.rows_mut().into_iter().zip(&self.bias) {
+            row.fill(b);
+        }
+        gemm(1.0, self.weight.view(), x, 1.0, out.view_mut());
         out
     }
 
@@ -86,6 +105,18 @@ impl Dense {
         self.forward_train(x).output
     }
 
+    /// Output columns for input columns `x` (channels × pixels, a feature map's own
+    /// layout, so inference transposes nothing), equal to [`Self::forward`]'s rows bit
+    /// for bit.
+    pub fn forward_columns(&self, x: ArrayView2<f32>) -> Array2<f32> {
+        let mut out = self.layers[0].affine_columns(x);
+        for layer in &self.layers[1..] {
+            out.mapv_inplace(relu);
+            out = layer.affine_columns(out.view());
+        }
+        out
+    }
+
     /// The forward pass, keeping what [`Self::backward`] needs.
     pub fn forward_train(&self, x: ArrayView2<f32>) -> Trace {
         let mut hidden: Vec<Array2<f32>> = Vec::with_capacity(self.layers.len().saturating_sub(1));
@@ -96,7 +127,7 @@ impl Dense {
             if i == last {
                 return Trace { hidden, output: out };
             }
-            out.mapv_inplace(|v| v.max(0.0));
+            out.mapv_inplace(relu);
             hidden.push(out);
         }
         unreachable!("a stack has at least one layer")
@@ -112,7 +143,7 @@ impl Dense {
         grads: &mut [Layer],
     ) -> Array2<f32> {
         let first = self.backward_to_first(x, trace, grad_output, grads);
-        first.dot(&self.layers[0].weight)
+        input_gradient(first.view(), &self.layers[0])
     }
 
     /// [`Self::backward`] for a stack whose input needs no gradient: the first layer's
@@ -133,22 +164,78 @@ impl Dense {
         let mut grad = grad_output;
         for (i, (layer, acc)) in self.layers.iter().zip(grads.iter_mut()).enumerate().rev() {
             let input = if i == 0 { x } else { trace.hidden[i - 1].view() };
-            general_mat_mul(1.0, &grad.t(), &input, 1.0, &mut acc.weight);
+            gemm(1.0, grad.t(), input, 1.0, acc.weight.view_mut());
             acc.bias += &grad.sum_axis(Axis(0));
             if i == 0 {
                 break;
             }
-            let mut grad_input = grad.dot(&layer.weight);
-            // Through the ReLU: the gradient passes where its output is positive.
-            Zip::from(&mut grad_input).and(&trace.hidden[i - 1]).for_each(|g, &h| {
-                if h <= 0.0 {
-                    *g = 0.0;
-                }
-            });
+            let mut grad_input = input_gradient(grad.view(), layer);
+            // Through the ReLU: the gradient passes where its output is positive. A select,
+            // not a branch: the sign of a ReLU's output is a coin toss the branch predictor
+            // loses (this loop was half the step), and over slices it vectorises.
+            let hidden = trace.hidden[i - 1].as_slice().expect("built in standard layout");
+            let grads = grad_input.as_slice_mut().expect("built in standard layout");
+            for (g, &h) in grads.iter_mut().zip(hidden) {
+                *g = if h <= 0.0 { 0.0 } else { *g };
+            }
             grad = grad_input;
         }
         grad
     }
+}
+
+/// ∂x = ∂y·W for a layer's output gradient `grad`.
+fn input_gradient(grad: ArrayView2<f32>, layer: &Layer) -> Array2<f32> {
+    let mut out = Array2::zeros((grad.nrows(), layer.weight.ncols()));
+    gemm(1.0, grad, layer.weight.view(), 0.0, out.view_mut());
+    out
+}
+
+fn relu(v: f32) -> f32 {
+    v.max(0.0)
+}
+
+/// Pixels per block of inference: the widest layer's block (256 channels × 1024 pixels
+/// × 4 bytes) stays in one core's 1 MiB L2 between the product, the bias and the ReLU.
+pub const INFERENCE_BLOCK: usize = 1024;
+
+/// Runs `pass(columns)` over blocks of [`INFERENCE_BLOCK`] pixels of `features`, viewed
+/// in place as channels × pixels, the blocks spread over the current rayon pool, and
+/// concatenates its per-pixel traversability and
+/// reconstruction error; refuses a map of another width or with a non-finite value first.
+pub fn infer_columns(
+    features: &FeatureMap,
+    d: usize,
+    pass: impl Fn(ArrayView2<f32>) -> (Vec<f32>, Vec<f32>) + Sync,
+) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
+    check_map(features, d)?;
+    let n = features.pixel_count();
+    let map = ArrayView2::from_shape((d, n), features.data())
+        .map_err(|e| imost_core::Error::shape("feature map", format!("{d} × {n}"), e.to_string()))?;
+    let blocks: Vec<(Vec<f32>, Vec<f32>)> = (0..n.div_ceil(INFERENCE_BLOCK))
+        .into_par_iter()
+        .map(|b| pass(map.slice(s![.., b * INFERENCE_BLOCK..((b + 1) * INFERENCE_BLOCK).min(n)])))
+        .collect();
+    let (mut trav, mut reco) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    for (t, r) in blocks {
+        trav.extend(t);
+        reco.extend(r);
+    }
+    Ok((trav, reco))
+}
+
+/// Each column's mean square of `output − x` over its rows, with the rows summed in
+/// order as the row-major path sums a row, so both give the same bits.
+pub fn mean_square_columns(output: ArrayView2<f32>, x: ArrayView2<f32>) -> Vec<f32> {
+    let mut sums = vec![0.0f32; x.ncols()];
+    for (o, x) in output.rows().into_iter().zip(x.rows()) {
+        for ((sum, &o), &x) in sums.iter_mut().zip(o).zip(x) {
+            *sum += (o - x) * (o - x);
+        }
+    }
+    let d = x.nrows() as f32;
+    sums.iter_mut().for_each(|sum| *sum /= d);
+    sums
 }
 
 fn layer_of(init: &LinearInit) -> imost_core::Result<Layer> {
@@ -236,6 +323,36 @@ mod tests {
                 assert!((grad_x[[r, c]] - numeric).abs() < 2e-3, "x[{r},{c}]: {} vs {numeric}", grad_x[[r, c]]);
             }
         }
+    }
+
+    /// The column path over a map's own layout against the row path, exactly, across
+    /// widths above the product's K block (d = 384) and a partial last block.
+    #[test]
+    fn columns_give_the_rows_bits() {
+        for (seed, widths) in [(4, vec![3, 5, 2]), (5, vec![32, 256, 32, 33]), (6, vec![384, 64, 33])] {
+            let dense = Dense::new("t", &imost_core::init::mlp(seed, "test.dense", &widths)).expect("layers");
+            let pixels = INFERENCE_BLOCK + 333;
+            let rows = Array2::from_shape_fn((pixels, widths[0]), |(r, c)| ((r * 7 + c * 13) as f32 * 0.01).sin());
+            let columns = rows.t().as_standard_layout().into_owned();
+            let by_rows = dense.forward(rows.view());
+            let by_columns = dense.forward_columns(columns.view());
+            assert_eq!(by_rows.t(), by_columns, "widths {widths:?}");
+            let map = FeatureMap::new(widths[0], 1, pixels, columns.iter().copied().collect()).expect("d × 1 × n");
+            let (first, squares) = infer_columns(&map, widths[0], |x| {
+                (dense.forward_columns(x).row(0).to_vec(), mean_square_columns(x.mapv(f32::cos).view(), x))
+            })
+            .expect("a valid map");
+            assert_eq!(first, by_rows.column(0).to_vec());
+            let d = widths[0] as f32;
+            let row_squares: Vec<f32> = rows
+                .rows()
+                .into_iter()
+                .map(|r| r.iter().map(|&v| (v.cos() - v) * (v.cos() - v)).sum::<f32>() / d)
+                .collect();
+            assert_eq!(squares, row_squares);
+        }
+        let wrong = FeatureMap::new(2, 1, 4, vec![0.0; 8]).expect("2 × 1 × 4");
+        assert!(infer_columns(&wrong, 3, |_| (vec![], vec![])).is_err());
     }
 
     #[test]

@@ -10,7 +10,7 @@
 //! gradients from both passes add up.
 
 use imost_core::{Error, FeatureMap, ImageNode, Label, TrainReport};
-use imost_learners::batch::{PixelBatch, check_loss, infer_chunked};
+use imost_learners::batch::{PixelBatch, check_loss};
 use imost_learners::imost_vae::{LOGVAR_LIMIT, STACKS, draw_eps};
 use imost_learners::weights::WeightStack;
 use imost_learners::{ImostVaeConfig, Network, OptimiserState};
@@ -18,7 +18,7 @@ use ndarray::{Array2, ArrayView2, Axis, Zip, s};
 use rand::RngCore;
 
 use crate::adam::Adam;
-use crate::dense::Dense;
+use crate::dense::{Dense, infer_columns, mean_square_columns};
 
 /// The IMOST VAE learner on the native backend.
 #[derive(Debug)]
@@ -79,12 +79,10 @@ impl ImostVae {
         let optimiser = Adam::new(&[&encoder, &decoder, &head], config.learning_rate);
         Ok(Self { config, inputs, encoder, decoder, head, optimiser })
     }
-}
 
-impl Network for ImostVae {
-    fn step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> imost_core::Result<TrainReport> {
+    /// The step's maths on a drawn batch and its ε (every random draw made already).
+    fn step_on(&mut self, batch: &[&ImageNode], pixels: &PixelBatch, eps: Vec<f32>) -> imost_core::Result<TrainReport> {
         let (d, l, config) = (self.inputs, self.config.latent, &self.config);
-        let pixels = PixelBatch::draw(batch, d, config.pixels_per_node, rng)?;
         let n = pixels.rows();
         let x = rows_view(&pixels.features, n, d)?;
 
@@ -92,8 +90,8 @@ impl Network for ImostVae {
         let enc = self.encoder.forward_train(x);
         let mu = enc.output.slice(s![.., ..l]);
         let (logvar, logvar_pass) = clamp_logvar(enc.output.slice(s![.., l..]));
-        let eps = Array2::from_shape_vec((n, l), draw_eps(rng, n, l))
-            .map_err(|e| Error::shape("ε", format!("{n} × {l}"), e.to_string()))?;
+        let eps =
+            Array2::from_shape_vec((n, l), eps).map_err(|e| Error::shape("ε", format!("{n} × {l}"), e.to_string()))?;
         let sigma = logvar.mapv(|v| (v * 0.5).exp());
         let z = &mu + &(&sigma * &eps);
         let dec = self.decoder.forward_train(z.view());
@@ -173,16 +171,24 @@ impl Network for ImostVae {
             node_losses: pixels.node_losses(batch, &reco_rows),
         })
     }
+}
+
+impl Network for ImostVae {
+    fn step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> imost_core::Result<TrainReport> {
+        let pixels = PixelBatch::draw(batch, self.inputs, self.config.pixels_per_node, rng)?;
+        // ε is drawn right after the pixels, as it always was, so the maths can leave the
+        // caller's thread without its generator.
+        let eps = draw_eps(rng, pixels.rows(), self.config.latent);
+        imost_kernels::on_pool(|| self.step_on(batch, &pixels, eps))
+    }
 
     fn infer(&self, features: &FeatureMap) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
         let l = self.config.latent;
-        infer_chunked(features, self.inputs, |rows, n| {
-            let x = rows_view(rows, n, self.inputs)?;
-            let encoded = self.encoder.forward(x);
-            let mu = encoded.slice(s![.., ..l]);
-            let trav = self.head.forward(mu).column(0).iter().map(|&v| sigmoid(v)).collect();
-            let reco = mean_square_rows(&(self.decoder.forward(mu) - x));
-            Ok((trav, reco))
+        infer_columns(features, self.inputs, |x| {
+            let encoded = self.encoder.forward_columns(x);
+            let mu = encoded.slice(s![..l, ..]);
+            let trav = self.head.forward_columns(mu).row(0).iter().map(|&v| sigmoid(v)).collect();
+            (trav, mean_square_columns(self.decoder.forward_columns(mu).view(), x))
         })
     }
 
@@ -200,5 +206,29 @@ impl Network for ImostVae {
 
     fn restore_optimiser(&mut self, state: OptimiserState) -> imost_core::Result<()> {
         self.optimiser.restore(&state.moments, state.steps)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Inference over the map's own layout gives the bits of the row-major path it replaced.
+    #[test]
+    fn inference_by_columns_equals_inference_by_rows() {
+        let l = ImostVaeConfig::default().latent;
+        for d in [3, 32, 90] {
+            let learner = ImostVae::new(ImostVaeConfig::default(), d, 5).expect("a learner");
+            let (height, width) = (37, 41);
+            let data = (0..d * height * width).map(|i| (i as f32 * 0.29).cos()).collect();
+            let map = FeatureMap::new(d, height, width, data).expect("d × 37 × 41");
+            let rows = map.to_pixel_major();
+            let x = rows_view(&rows, height * width, d).expect("rows");
+            let encoded = learner.encoder.forward(x);
+            let mu = encoded.slice(s![.., ..l]);
+            let trav: Vec<f32> = learner.head.forward(mu).column(0).iter().map(|&v| sigmoid(v)).collect();
+            let reco = mean_square_rows(&(learner.decoder.forward(mu) - x));
+            assert_eq!(learner.infer(&map).expect("inference"), (trav, reco), "d = {d}");
+        }
     }
 }

@@ -6,14 +6,14 @@
 //! weights w come from the reconstruction error on the host (no gradient through them).
 
 use imost_core::{Error, FeatureMap, ImageNode, Label, TrainReport};
-use imost_learners::batch::{PixelBatch, check_loss, infer_chunked};
+use imost_learners::batch::{PixelBatch, check_loss};
 use imost_learners::weights::WeightStack;
 use imost_learners::{Network, OptimiserState, WvnMlpConfig, wvn_mlp};
 use ndarray::{Array2, ArrayView2, s};
 use rand::RngCore;
 
 use crate::adam::Adam;
-use crate::dense::Dense;
+use crate::dense::{Dense, infer_columns, mean_square_columns};
 
 /// WVN's MLP learner on the native backend.
 #[derive(Debug)]
@@ -54,12 +54,10 @@ impl WvnMlp {
         ArrayView2::from_shape((n, self.inputs), values)
             .map_err(|e| Error::shape("feature rows", format!("{n} × {}", self.inputs), e.to_string()))
     }
-}
 
-impl Network for WvnMlp {
-    fn step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> imost_core::Result<TrainReport> {
+    /// The step's maths on a drawn batch (every random draw made already).
+    fn step_on(&mut self, batch: &[&ImageNode], pixels: &PixelBatch) -> imost_core::Result<TrainReport> {
         let d = self.inputs;
-        let pixels = PixelBatch::draw(batch, d, self.config.pixels_per_node, rng)?;
         let n = pixels.rows();
         let x = self.rows(&pixels.features, n)?;
         let trace = self.mlp.forward_train(x);
@@ -99,11 +97,19 @@ impl Network for WvnMlp {
             node_losses: pixels.node_losses(batch, &reco),
         })
     }
+}
+
+impl Network for WvnMlp {
+    fn step(&mut self, batch: &[&ImageNode], rng: &mut dyn RngCore) -> imost_core::Result<TrainReport> {
+        let pixels = PixelBatch::draw(batch, self.inputs, self.config.pixels_per_node, rng)?;
+        imost_kernels::on_pool(|| self.step_on(batch, &pixels))
+    }
 
     fn infer(&self, features: &FeatureMap) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
-        infer_chunked(features, self.inputs, |rows, n| {
-            let x = self.rows(rows, n)?;
-            Ok(split_output(&self.mlp.forward(x), x))
+        infer_columns(features, self.inputs, |x| {
+            let out = self.mlp.forward_columns(x);
+            let trav = out.row(0).iter().map(|&v| sigmoid(v)).collect();
+            (trav, mean_square_columns(out.slice(s![1.., ..]), x))
         })
     }
 
@@ -121,5 +127,25 @@ impl Network for WvnMlp {
 
     fn restore_optimiser(&mut self, state: OptimiserState) -> imost_core::Result<()> {
         self.optimiser.restore(&state.moments, state.steps)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Inference over the map's own layout gives the bits of the row-major path it replaced.
+    #[test]
+    fn inference_by_columns_equals_inference_by_rows() {
+        for d in [3, 32, 90] {
+            let learner = WvnMlp::new(WvnMlpConfig::default(), d, 3).expect("a learner");
+            let (height, width) = (37, 41);
+            let data = (0..d * height * width).map(|i| (i as f32 * 0.37).sin()).collect();
+            let map = FeatureMap::new(d, height, width, data).expect("d × 37 × 41");
+            let rows = map.to_pixel_major();
+            let x = ArrayView2::from_shape((height * width, d), &rows).expect("rows");
+            let by_rows = split_output(&learner.mlp.forward(x), x);
+            assert_eq!(learner.infer(&map).expect("inference"), by_rows, "d = {d}");
+        }
     }
 }

@@ -8,3 +8,8 @@ mod learners;
 
 #[cfg(feature = "libtorch")]
 pub use learners::{ImostVae, WvnMlp};
+
+/// libtorch itself, for the benchmarks that compare a kernel with torch's on the same
+/// weights (HED's VGG16 in `cargo xtask bench hed`).
+#[cfg(feature = "libtorch")]
+pub use tch;

@@ -1,4 +1,4 @@
-//! The `hed` extractor: VGG16 on candle checked against a direct convolution computed
+//! The `hed` extractor: VGG16 by im2col products checked against a direct convolution computed
 //! here, independently, in f64. The first tests use small synthetic weights and always
 //! run; the last uses HED's real weights on a real camera frame (the road bag's first
 //! image) and needs `cargo xtask fetch-weights hed` and `cargo xtask fetch-samples`
@@ -80,7 +80,7 @@ fn direct_block1(weights: &Path, image: &RgbImage) -> Vec<f64> {
 fn compare_block1(weights: &Path, image: &RgbImage) {
     let hed =
         Hed::load(HedConfig { weights: weights.to_owned(), stages: vec![Stage::Conv1], ..Default::default() }).unwrap();
-    let ours: Vec<f32> = hed.blocks(image).unwrap()[0].flatten_all().unwrap().to_vec1().unwrap();
+    let ours = hed.blocks(image)[0].data.clone();
     let reference = direct_block1(weights, image);
     assert_eq!(ours.len(), reference.len());
     let scale = reference.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-9);
@@ -91,6 +91,17 @@ fn compare_block1(weights: &Path, image: &RgbImage) {
 
 /// Synthetic block-1 weights (seeded pseudo-random values) in `dir`.
 fn synthetic_weights(dir: &Path, conv2_shape: [usize; 4]) -> PathBuf {
+    let shapes = [
+        ("block1.conv1.weight", vec![64, 3, 3, 3]),
+        ("block1.conv1.bias", vec![64]),
+        ("block1.conv2.weight", conv2_shape.to_vec()),
+        ("block1.conv2.bias", vec![64]),
+    ];
+    write_synthetic(dir, &shapes)
+}
+
+/// Seeded pseudo-random tensors of `shapes` in `dir`.
+fn write_synthetic(dir: &Path, shapes: &[(&str, Vec<usize>)]) -> PathBuf {
     let values = |n: usize, seed: u32| -> Vec<u8> {
         (0..n as u32)
             .flat_map(|i| {
@@ -99,12 +110,6 @@ fn synthetic_weights(dir: &Path, conv2_shape: [usize; 4]) -> PathBuf {
             })
             .collect()
     };
-    let shapes: [(&str, Vec<usize>); 4] = [
-        ("block1.conv1.weight", vec![64, 3, 3, 3]),
-        ("block1.conv1.bias", vec![64]),
-        ("block1.conv2.weight", conv2_shape.to_vec()),
-        ("block1.conv2.bias", vec![64]),
-    ];
     let data: Vec<(String, Vec<usize>, Vec<u8>)> = shapes
         .iter()
         .enumerate()
@@ -126,6 +131,53 @@ fn block1_matches_a_direct_convolution_on_synthetic_weights() {
     let config = HedConfig { weights, stages: vec![Stage::Conv1], ..Default::default() };
     let map = config.build(&BuildContext { seed: 0, feature_channels: 0 }).unwrap().extract(&image).unwrap();
     assert_eq!((map.channels(), map.height(), map.width()), (64, 9, 13));
+}
+
+/// 2×2 "same" max pooling of `[C, H, W]` planes (an odd edge repeated), in f64.
+fn pool(input: &[f64], c: usize, h: usize, w: usize) -> Vec<f64> {
+    let (oh, ow) = (h.div_ceil(2), w.div_ceil(2));
+    let mut out = vec![f64::NEG_INFINITY; c * oh * ow];
+    for ch in 0..c {
+        for y in 0..h {
+            for x in 0..w {
+                let slot = &mut out[(ch * oh + y / 2) * ow + x / 2];
+                *slot = slot.max(input[(ch * h + y) * w + x]);
+            }
+        }
+    }
+    out
+}
+
+/// Block 2 (after the pooling) on odd sizes, where "same" pooling repeats an edge and
+/// the products run in more than one band of rows, against the direct convolution.
+#[test]
+fn block2_matches_a_direct_convolution_and_pooling() {
+    let dir = tempfile::tempdir().unwrap();
+    let shapes = [
+        ("block1.conv1.weight", vec![64, 3, 3, 3]),
+        ("block1.conv1.bias", vec![64]),
+        ("block1.conv2.weight", vec![64, 64, 3, 3]),
+        ("block1.conv2.bias", vec![64]),
+        ("block2.conv1.weight", vec![128, 64, 3, 3]),
+        ("block2.conv1.bias", vec![128]),
+        ("block2.conv2.weight", vec![128, 128, 3, 3]),
+        ("block2.conv2.bias", vec![128]),
+    ];
+    let weights = write_synthetic(dir.path(), &shapes);
+    let image = RgbImage::from_fn(67, 45, |x, y| Rgb([(x * 19) as u8, (y * 27) as u8, ((x * y) % 251) as u8]));
+    let hed =
+        Hed::load(HedConfig { weights: weights.clone(), stages: vec![Stage::Conv2], ..Default::default() }).unwrap();
+    let ours = &hed.blocks(&image)[1];
+    assert_eq!((ours.channels, ours.height, ours.width), (128, 23, 34));
+    let tensors = read_weights(&weights);
+    let block1 = direct_block1(&weights, &image);
+    let pooled = pool(&block1, 64, 45, 67);
+    let first = conv_relu(&pooled, 64, 23, 34, &tensors["block2.conv1.weight"].1, &tensors["block2.conv1.bias"].1);
+    let reference = conv_relu(&first, 128, 23, 34, &tensors["block2.conv2.weight"].1, &tensors["block2.conv2.bias"].1);
+    let scale = reference.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-9);
+    let worst = ours.data.iter().zip(&reference).map(|(a, b)| (f64::from(*a) - b).abs()).fold(0.0, f64::max);
+    assert!(worst / scale < 1e-4, "block 2 differs by {worst} (max activation {scale})");
+    assert!(reference.iter().filter(|v| **v > 0.0).count() > reference.len() / 10, "a degenerate comparison");
 }
 
 #[test]

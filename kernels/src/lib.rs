@@ -1,0 +1,100 @@
+//! The CPU kernels the native learners and HED share: a matrix product split over the
+//! threads of the current rayon pool, and the way into that pool for work that calls it.
+//!
+//! C's rows (or its columns, when it has more columns than rows) are cut into one piece
+//! per thread and each piece is one call of ndarray's product (matrixmultiply's packed
+//! AVX2/AVX-512 kernels) on its own thread. Every element of C is still the same sum
+//! over K in the same order, so the result is bit for bit that of one thread, on any
+//! number of cores: the seeds' figures do not depend on the machine. The pool is the
+//! caller's: the online loop's learner runs in a one-thread pool of its own, so there
+//! it is a plain product, and `RAYON_NUM_THREADS=1` (set per run by `cargo xtask
+//! ablate`) keeps parallel runs from oversubscribing the cores.
+
+use ndarray::linalg::general_mat_mul;
+use ndarray::{ArrayView2, ArrayViewMut2, Axis};
+
+/// Below this many multiply-adds (about 15 µs of one core) a piece is not worth another
+/// thread: waking a parked rayon worker costs microseconds, and the VAE's thin products
+/// (K of 16–64) gained nothing from splitting at a tenth of this.
+const MIN_PIECE_WORK: usize = 1 << 20;
+
+/// Runs `f` on a thread of the current rayon pool and waits for it (on the caller's own
+/// thread when that is one already). A caller outside the pool that splits products
+/// between stretches of serial work leaves the pool's threads spinning for work beside
+/// it, on the cores its serial work needs: the native WVN step (d = 32, 4096 pixels)
+/// took 11.5 ms called from outside, 4.8 ms through this.
+pub fn on_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    rayon::scope(|_| f())
+}
+
+/// C ← α·A·B + β·C, split over the current rayon pool's threads.
+pub fn gemm(alpha: f32, a: ArrayView2<f32>, b: ArrayView2<f32>, beta: f32, c: ArrayViewMut2<f32>) {
+    let work = a.nrows() * a.ncols() * b.ncols();
+    let pieces = rayon::current_num_threads().min(work / MIN_PIECE_WORK).max(1);
+    split(alpha, a, b, beta, c, pieces);
+}
+
+fn split(alpha: f32, a: ArrayView2<f32>, b: ArrayView2<f32>, beta: f32, mut c: ArrayViewMut2<f32>, pieces: usize) {
+    let (rows, columns) = c.dim();
+    if pieces <= 1 || (rows < 2 && columns < 2) {
+        general_mat_mul(alpha, &a, &b, beta, &mut c);
+        return;
+    }
+    let first = pieces / 2;
+    // Each piece packs all of the operand it does not cut: cut the larger one.
+    if rows >= columns {
+        let at = rows * first / pieces;
+        let (a_top, a_bottom) = a.split_at(Axis(0), at);
+        let (c_top, c_bottom) = c.split_at(Axis(0), at);
+        rayon::join(
+            || split(alpha, a_top, b, beta, c_top, first),
+            || split(alpha, a_bottom, b, beta, c_bottom, pieces - first),
+        );
+    } else {
+        let at = columns * first / pieces;
+        let (b_left, b_right) = b.split_at(Axis(1), at);
+        let (c_left, c_right) = c.split_at(Axis(1), at);
+        rayon::join(
+            || split(alpha, a, b_left, beta, c_left, first),
+            || split(alpha, a, b_right, beta, c_right, pieces - first),
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use ndarray::Array2;
+
+    use super::*;
+
+    fn matrix(rows: usize, columns: usize, seed: usize) -> Array2<f32> {
+        Array2::from_shape_fn((rows, columns), |(r, c)| (((r * 31 + c * 17 + seed) % 101) as f32 - 50.0) * 0.013)
+    }
+
+    /// Tall, wide, deep (K above the kernel's K block) and tiny products, on a pool of
+    /// three threads, against one plain product: equal bit for bit.
+    #[test]
+    fn a_split_product_is_the_plain_product_bit_for_bit() {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(3).build().expect("a pool");
+        for (m, k, n) in [(4096, 32, 256), (1, 576, 50_000), (512, 4608, 784), (33, 300, 7), (3, 2, 1)] {
+            let (a, b) = (matrix(m, k, 1), matrix(k, n, 2));
+            let mut plain = matrix(m, n, 3);
+            let mut split = plain.clone();
+            general_mat_mul(0.5, &a, &b, 1.0, &mut plain);
+            pool.install(|| gemm(0.5, a.view(), b.view(), 1.0, split.view_mut()));
+            assert_eq!(plain, split, "{m} × {k} × {n}");
+        }
+    }
+
+    /// The same through a transposed operand, as the backward pass's ∂W = ∂Yᵀ·X.
+    #[test]
+    fn transposed_operands_split_alike() {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().expect("a pool");
+        let (grad, x) = (matrix(4096, 256, 4), matrix(4096, 32, 5));
+        let mut plain = Array2::zeros((256, 32));
+        let mut split = plain.clone();
+        general_mat_mul(1.0, &grad.t(), &x, 1.0, &mut plain);
+        pool.install(|| gemm(1.0, grad.t(), x.view(), 1.0, split.view_mut()));
+        assert_eq!(plain, split);
+    }
+}

@@ -8,6 +8,9 @@
 //!
 //! `cargo xtask bench hed [--backends tch]` (after `cargo xtask fetch-weights hed`).
 
+#[path = "common/timing.rs"]
+mod timing;
+
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -15,27 +18,13 @@ use imost::core::RgbImage;
 use imost::core::image::Rgb;
 use imost_extractor_hed::{BLOCKS, Hed, HedConfig, Stage};
 use ndarray::Array2;
+use timing::median;
 
 const SIDE: u32 = 224;
 const GEMM_SIDE: usize = 1024;
 
 /// Timed calls per figure.
 const RUNS: usize = 9;
-
-/// Median seconds of `runs` calls of `f`, after two untimed calls.
-fn median(runs: usize, mut f: impl FnMut()) -> f64 {
-    f();
-    f();
-    let mut times: Vec<f64> = (0..runs)
-        .map(|_| {
-            let start = Instant::now();
-            f();
-            start.elapsed().as_secs_f64()
-        })
-        .collect();
-    times.sort_by(f64::total_cmp);
-    times[runs / 2]
-}
 
 /// Floating-point operations of the convolutions of blocks 1…`blocks` at `side`².
 fn conv_flops(blocks: usize, side: usize) -> f64 {
@@ -71,7 +60,7 @@ fn main() {
     let a = Array2::from_shape_fn((GEMM_SIDE, GEMM_SIDE), |(i, j)| ((i * 31 + j * 17) % 97) as f32 * 0.01);
     let b = Array2::from_shape_fn((GEMM_SIDE, GEMM_SIDE), |(i, j)| ((i * 13 + j * 29) % 89) as f32 * 0.01);
     let mut c = Array2::zeros((GEMM_SIDE, GEMM_SIDE));
-    let gemm = median(RUNS, || imost_kernels::gemm(1.0, a.view(), b.view(), 0.0, c.view_mut()));
+    let gemm = median(2, RUNS, || imost_kernels::gemm(1.0, a.view(), b.view(), 0.0, c.view_mut()));
     let ceiling = 2.0 * (GEMM_SIDE as f64).powi(3) / gemm / 1e9;
     println!("GEMM {GEMM_SIDE}² (the same kernel, the ceiling): {:.1} ms, {ceiling:.1} GFLOP/s", gemm * 1e3);
 
@@ -150,7 +139,7 @@ fn libtorch(weights: &PathBuf, image: &RgbImage, ours: f64) {
         }
         x
     };
-    let seconds = median(RUNS, || {
+    let seconds = median(2, RUNS, || {
         drop(forward());
     });
     let theirs: Vec<f32> = Vec::try_from(forward().flatten(0, -1).to_kind(Kind::Float)).expect("f32 values");

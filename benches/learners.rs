@@ -6,7 +6,8 @@
 //! `cargo xtask bench learners [--backends candle,burn,tch]` (which builds this with the
 //! right features), or `cargo bench -p imost --bench learners --features burn`.
 
-use std::time::Instant;
+#[path = "common/timing.rs"]
+mod timing;
 
 use imost::core::config::{BuildContext, LearnerConfig};
 use imost::core::init::rng_for;
@@ -14,6 +15,7 @@ use imost::core::node::{NodeStats, PixelSamples};
 use imost::core::{FeatureMap, ImageNode, Label, Learner, Pose};
 use imost::learners::{BackendName, ImostVaeConfig, WvnMlpConfig, linked_backends};
 use rand::Rng;
+use timing::median;
 
 const PIXELS_PER_NODE: usize = 512;
 const NODES: usize = 8;
@@ -38,22 +40,6 @@ fn node(id: u64, d: usize) -> ImageNode {
         stats: NodeStats { mean: vec![0.0; d], std: vec![0.5; d], pixel_count: rows },
         samples: PixelSamples::new(d, features, labels).expect("rows × d"),
     }
-}
-
-/// Median seconds of `runs` calls of `f`, after `warm` untimed ones.
-fn median(warm: usize, runs: usize, mut f: impl FnMut()) -> f64 {
-    for _ in 0..warm {
-        f();
-    }
-    let mut times: Vec<f64> = (0..runs)
-        .map(|_| {
-            let start = Instant::now();
-            f();
-            start.elapsed().as_secs_f64()
-        })
-        .collect();
-    times.sort_by(f64::total_cmp);
-    times[runs / 2]
 }
 
 fn config(learner: &str, backend: BackendName) -> Box<dyn LearnerConfig> {

@@ -200,6 +200,13 @@ fn missing_or_misshapen_weights_are_errors_naming_the_file_and_tensor() {
     let message = build(HedConfig { weights: dir.path().join("absent.safetensors"), ..Default::default() }).unwrap();
     assert!(message.contains("absent.safetensors") && message.contains("fetch-weights hed"), "{message}");
     assert!(build(HedConfig { stages: vec![], ..Default::default() }).unwrap().contains("stages"));
+    // A tensor of another type than f32 is named with its type.
+    let bytes = vec![0u8; 8 * 64];
+    let views = vec![("block1.conv1.bias".to_owned(), TensorView::new(Dtype::F64, vec![64], &bytes).unwrap())];
+    let f64_weights = dir.path().join("f64.safetensors");
+    safetensors::serialize_to_file(views, None, &f64_weights).unwrap();
+    let message = build(HedConfig { weights: f64_weights, stages: vec![Stage::Conv1], ..Default::default() }).unwrap();
+    assert!(message.contains("block1.conv1.bias") && message.contains("F64"), "{message}");
 }
 
 fn repo() -> PathBuf {

@@ -1,5 +1,6 @@
 //! The CPU kernels the native learners and HED share: a matrix product split over the
-//! threads of the current rayon pool, and the way into that pool for work that calls it.
+//! threads of the current rayon pool, its bias-filled C, and the way into that pool for
+//! work that calls it.
 //!
 //! C's rows (or its columns, when it has more columns than rows) are cut into one piece
 //! per thread and each piece is one call of ndarray's product (matrixmultiply's packed
@@ -11,7 +12,7 @@
 //! ablate`) keeps parallel runs from oversubscribing the cores.
 
 use ndarray::linalg::general_mat_mul;
-use ndarray::{ArrayView2, ArrayViewMut2, Axis};
+use ndarray::{Array2, ArrayView2, ArrayViewMut2, Axis};
 
 /// Below this many multiply-adds (about 15 µs of one core) a piece is not worth another
 /// thread: waking a parked rayon worker costs microseconds, and the VAE's thin products
@@ -25,6 +26,16 @@ const MIN_PIECE_WORK: usize = 1 << 20;
 /// took 11.5 ms called from outside, 4.8 ms through this.
 pub fn on_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     rayon::scope(|_| f())
+}
+
+/// An `[O, n]` array whose row o holds `bias[o]`: the C of W·x + b over columns x, to
+/// which [`gemm`] with β = 1 adds the product. Filled row by row, each one contiguous.
+pub fn bias_rows(bias: &[f32], columns: usize) -> Array2<f32> {
+    let mut out = Array2::zeros((bias.len(), columns));
+    for (mut row, &b) in out.rows_mut().into_iter().zip(bias) {
+        row.fill(b);
+    }
+    out
 }
 
 /// C ← α·A·B + β·C, split over the current rayon pool's threads.
@@ -63,8 +74,6 @@ fn split(alpha: f32, a: ArrayView2<f32>, b: ArrayView2<f32>, beta: f32, mut c: A
 
 #[cfg(test)]
 mod tests {
-    use ndarray::Array2;
-
     use super::*;
 
     fn matrix(rows: usize, columns: usize, seed: usize) -> Array2<f32> {

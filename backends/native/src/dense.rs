@@ -6,7 +6,7 @@
 
 use imost_core::FeatureMap;
 use imost_core::init::LinearInit;
-use imost_kernels::gemm;
+use imost_kernels::{bias_rows, gemm};
 use imost_learners::batch::check_map;
 use imost_learners::weights::{NamedTensor, WeightStack};
 use ndarray::{Array1, Array2, ArrayView2, Axis, s};
@@ -38,10 +38,7 @@ impl Layer {
     /// W·x + b for columns `x` (inputs × pixels). Each output is [`Self::affine`]'s bit
     /// for bit: the product sums the same terms in the same order over the inputs.
     fn affine_columns(&self, x: ArrayView2<f32>) -> Array2<f32> {
-        let mut out = Array2::zeros((self.bias.len(), x.ncols()));
-        for (mut row, &b) in out.rows_mut().into_iter().zip(&self.bias) {
-            row.fill(b);
-        }
+        let mut out = bias_rows(self.bias.as_slice().expect("biases are built in standard layout"), x.ncols());
         gemm(1.0, self.weight.view(), x, 1.0, out.view_mut());
         out
     }

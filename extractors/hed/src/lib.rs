@@ -18,8 +18,8 @@ use std::path::{Path, PathBuf};
 use imost_core::config::{BuildContext, ExtractorConfig};
 use imost_core::{ConfigError, Error, FeatureExtractor, FeatureMap, Result, RgbImage};
 use imost_imaging::resize::resize_plane;
-use imost_kernels::gemm;
-use ndarray::{Array2, ArrayView2, s};
+use imost_kernels::{bias_rows, gemm};
+use ndarray::{Array2, ArrayView2, CowArray, s};
 use rayon::prelude::*;
 use safetensors::tensor::Dtype;
 
@@ -135,25 +135,21 @@ impl Conv {
     /// "Same" convolution of `x` plus the bias, through a ReLU when `relu`.
     fn forward(&self, x: &Planes, relu: bool) -> Planes {
         let (h, w) = (x.height, x.width);
-        let mut out = Array2::zeros((self.bias.len(), h * w));
-        out.assign(&ArrayView2::from_shape((self.bias.len(), 1), &self.bias).expect("one bias per output"));
-        let relu_in_place = |v: &mut f32| *v = v.max(0.0);
-        if self.k == 1 {
-            gemm(1.0, self.matrix.view(), x.view(), 1.0, out.view_mut());
-            if relu {
-                out.map_inplace(relu_in_place);
-            }
+        let mut out = bias_rows(&self.bias, h * w);
+        // A 1×1 convolution's columns are the input itself, in one band.
+        let rows_per_band = if self.k == 1 {
+            h
         } else {
-            let rows_per_band =
-                (BAND_FLOATS / (self.matrix.ncols() * w).max(1)).max(MIN_BAND_PIXELS.div_ceil(w)).clamp(1, h);
-            for top in (0..h).step_by(rows_per_band) {
-                let bottom = (top + rows_per_band).min(h);
-                let columns = im2col(x, self.k, top, bottom);
-                let mut band = out.slice_mut(s![.., top * w..bottom * w]);
-                gemm(1.0, self.matrix.view(), columns.view(), 1.0, band.view_mut());
-                if relu {
-                    band.map_inplace(relu_in_place);
-                }
+            (BAND_FLOATS / (self.matrix.ncols() * w).max(1)).max(MIN_BAND_PIXELS.div_ceil(w)).clamp(1, h)
+        };
+        for top in (0..h).step_by(rows_per_band) {
+            let bottom = (top + rows_per_band).min(h);
+            let columns =
+                if self.k == 1 { CowArray::from(x.view()) } else { CowArray::from(im2col(x, self.k, top, bottom)) };
+            let mut band = out.slice_mut(s![.., top * w..bottom * w]);
+            gemm(1.0, self.matrix.view(), columns.view(), 1.0, band.view_mut());
+            if relu {
+                band.map_inplace(|v| *v = v.max(0.0));
             }
         }
         let (data, _) = out.into_raw_vec_and_offset();

@@ -7,6 +7,7 @@
 
 use std::fmt;
 use std::path::Path;
+use std::sync::Arc;
 
 use crate::annotator::Annotator;
 use crate::error::{ConfigError, Error, Result};
@@ -142,6 +143,14 @@ pub struct OnlineConfig {
     /// final evaluation. Default 0: an online method has no such pass; a ceiling
     /// (`configs/ceilings/oracle-joint.toml`) trains on everything it kept this way.
     pub final_steps: usize,
+    /// Seconds (by the frames' stamps) a frame waits for the robot to walk `d_max_m` past
+    /// it before it is annotated with the footprints known by then: a robot that stops
+    /// still learns. Default 30.
+    pub supervision_timeout_s: f64,
+    /// Frames that may wait for their footprints at once; the oldest is annotated with
+    /// what is known when one more comes. Default 256, a bound on the session's memory
+    /// (each waiting frame keeps its features).
+    pub max_waiting_frames: usize,
 }
 
 impl Default for OnlineConfig {
@@ -153,6 +162,8 @@ impl Default for OnlineConfig {
             pixels_per_node: 1024,
             min_traversable_pixels: 1,
             final_steps: 0,
+            supervision_timeout_s: 30.0,
+            max_waiting_frames: 256,
         }
     }
 }
@@ -163,6 +174,8 @@ impl OnlineConfig {
         crate::error::require_at_least("batch_nodes", self.batch_nodes, 1)?;
         crate::error::require_at_least("pixels_per_node", self.pixels_per_node, 1)?;
         crate::error::require_at_least("min_traversable_pixels", self.min_traversable_pixels, 1)?;
+        crate::error::require_positive("supervision_timeout_s", self.supervision_timeout_s)?;
+        crate::error::require_at_least("max_waiting_frames", self.max_waiting_frames, 1)?;
         Ok(())
     }
 }
@@ -288,19 +301,36 @@ impl PipelineConfig {
         })
     }
 
+    /// A copy of this config, through its serialised form (the plugin configs are trait
+    /// objects): the live session's threads keep one of their own.
+    pub fn duplicate(&self) -> Result<Self, ConfigError> {
+        let fail = |e: serde_json::Error| ConfigError::invalid("config", format!("cannot copy the config: {e}"));
+        let value = serde_json::to_value(self).map_err(fail)?;
+        let mut copy: Self = serde_json::from_value(value).map_err(fail)?;
+        copy.origin.clone_from(&self.origin);
+        Ok(copy)
+    }
+
+    /// A second learner of this config for `feature_channels` inputs, initialised as
+    /// [`build`](Self::build)'s is: the live session predicts on it.
+    pub fn build_learner(&self, feature_channels: usize) -> Result<Box<dyn Learner>, ConfigError> {
+        let ctx = BuildContext { seed: self.seed, feature_channels };
+        self.learner.build(&ctx).map_err(|e| e.in_table("learner"))
+    }
+
     fn build_components(&self) -> Result<Components, ConfigError> {
         let mut ctx = BuildContext { seed: self.seed, feature_channels: 0 };
         let extractor = self.extractor.build(&ctx).map_err(|e| e.in_table("extractor"))?;
         ctx.feature_channels = extractor.channels();
         Ok(Components {
-            annotator: self.annotator.build(&ctx).map_err(|e| e.in_table("annotator"))?,
+            annotator: Arc::from(self.annotator.build(&ctx).map_err(|e| e.in_table("annotator"))?),
             memory: self.memory.build(&ctx).map_err(|e| e.in_table("memory"))?,
             learner: self.learner.build(&ctx).map_err(|e| e.in_table("learner"))?,
             refiner: match &self.refiner {
-                Some(refiner) => Some(refiner.build(&ctx).map_err(|e| e.in_table("refiner"))?),
+                Some(refiner) => Some(Arc::from(refiner.build(&ctx).map_err(|e| e.in_table("refiner"))?)),
                 None => None,
             },
-            extractor,
+            extractor: Arc::from(extractor),
         })
     }
 }
@@ -338,12 +368,15 @@ fn explain_serde_message(key: &str, message: &str) -> String {
 }
 
 /// The built components of a pipeline.
+///
+/// The three that never learn are shared (`Arc`): the live session's threads hold them
+/// beside the caller.
 pub struct Components {
-    pub extractor: Box<dyn FeatureExtractor>,
-    pub annotator: Box<dyn Annotator>,
+    pub extractor: Arc<dyn FeatureExtractor>,
+    pub annotator: Arc<dyn Annotator>,
     pub memory: Box<dyn Memory>,
     pub learner: Box<dyn Learner>,
-    pub refiner: Option<Box<dyn Refiner>>,
+    pub refiner: Option<Arc<dyn Refiner>>,
 }
 
 impl fmt::Debug for Components {

@@ -30,6 +30,33 @@ pub fn pose_from_parts(translation: [f64; 3], rotation_xyzw: [f64; 4]) -> Result
     ))
 }
 
+/// How far a 4×4 matrix's rotation block may stray from orthonormal (largest entry of
+/// RᵀR − I) before it is refused.
+pub const ROTATION_TOLERANCE: f64 = 1e-6;
+
+/// Builds a pose from a 4×4 homogeneous matrix (rows), refusing non-finite values, a
+/// last row other than (0, 0, 0, 1), and a rotation block that is not a proper rotation
+/// (within [`ROTATION_TOLERANCE`]): scaling, shear and reflections are not poses.
+pub fn pose_from_matrix(rows: &[[f64; 4]; 4]) -> Result<Pose, String> {
+    if let Some(v) = rows.iter().flatten().find(|v| !v.is_finite()) {
+        return Err(format!("the matrix must be finite, found {v}"));
+    }
+    if rows[3] != [0.0, 0.0, 0.0, 1.0] {
+        return Err(format!("the last row must be (0, 0, 0, 1), found {:?}", rows[3]));
+    }
+    let r = nalgebra::Matrix3::from_fn(|i, j| rows[i][j]);
+    let off = (r.transpose() * r - nalgebra::Matrix3::identity()).abs().max();
+    if off > ROTATION_TOLERANCE || r.determinant() <= 0.0 {
+        return Err(format!(
+            "the upper-left 3×3 block must be a rotation (orthonormal, determinant +1); RᵀR differs from I by {off:.2e}, \
+             determinant {:.6}",
+            r.determinant()
+        ));
+    }
+    let rotation = UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(r));
+    Ok(Isometry3::from_parts(Translation3::new(rows[0][3], rows[1][3], rows[2][3]), rotation))
+}
+
 /// The `[x, y, z, w]` quaternion of a pose.
 pub fn rotation_xyzw(pose: &Pose) -> [f64; 4] {
     let q = pose.rotation.quaternion();
@@ -135,6 +162,29 @@ mod tests {
         assert!((forward - nalgebra::Vector3::x()).norm() < 1e-12);
         assert!((right + nalgebra::Vector3::y()).norm() < 1e-12);
         assert!((down + nalgebra::Vector3::z()).norm() < 1e-12);
+    }
+
+    #[test]
+    fn matrices_give_their_pose_and_non_rigid_ones_are_refused() {
+        let pose = pose_from_parts([1.0, -2.0, 0.5], [0.0, 0.0, 0.6, 0.8]).unwrap();
+        let m = pose.to_homogeneous();
+        let rows: [[f64; 4]; 4] = std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]));
+        let back = pose_from_matrix(&rows).unwrap();
+        assert!((back.to_homogeneous() - m).abs().max() < 1e-12);
+        let mut scaled = rows;
+        scaled[0][0] *= 1.1;
+        assert!(pose_from_matrix(&scaled).unwrap_err().contains("rotation"));
+        let mut mirrored = rows;
+        for row in mirrored.iter_mut().take(3) {
+            row[2] = -row[2];
+        }
+        assert!(pose_from_matrix(&mirrored).unwrap_err().contains("determinant"));
+        let mut projective = rows;
+        projective[3][0] = 0.1;
+        assert!(pose_from_matrix(&projective).unwrap_err().contains("last row"));
+        let mut nan = rows;
+        nan[1][3] = f64::NAN;
+        assert!(pose_from_matrix(&nan).unwrap_err().contains("finite"));
     }
 
     #[test]

@@ -20,6 +20,14 @@ pub struct TrainReport {
     pub node_losses: Vec<(NodeId, f32)>,
 }
 
+/// One named f32 tensor held on the host: a learner's weights as it exports them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NamedTensor {
+    pub name: String,
+    pub shape: Vec<usize>,
+    pub values: Vec<f32>,
+}
+
 /// An online traversability model (paper Sec. III-D; WVN's MLP).
 ///
 /// ## Design
@@ -93,5 +101,20 @@ pub trait Learner: Send {
     fn load_checkpoint(&mut self, path: &Path) -> Result<()> {
         let _ = path;
         Err(crate::Error::InvalidInput("this learner backend cannot checkpoint its optimiser (use candle)".into()))
+    }
+
+    /// The weights, in memory, as [`save`](Learner::save) would write them: a copy built
+    /// from the same config takes them with [`import_weights`](Learner::import_weights)
+    /// and predicts with them while this one learns (the live session's). Learners that
+    /// cannot say so refuse.
+    fn export_weights(&self) -> Result<Vec<NamedTensor>> {
+        Err(crate::Error::InvalidInput("this learner cannot export its weights in memory".into()))
+    }
+
+    /// Takes weights [`export_weights`](Learner::export_weights) gave; tensors of another
+    /// name or shape are refused before anything changes.
+    fn import_weights(&mut self, tensors: &[NamedTensor]) -> Result<()> {
+        let _ = tensors;
+        Err(crate::Error::InvalidInput("this learner cannot import weights in memory".into()))
     }
 }

@@ -34,7 +34,7 @@ pub use geometry::{PinholeCamera, Pose};
 /// The `image` crate, so plugins use the same version as the core types.
 pub use image;
 pub use image::RgbImage;
-pub use learner::{Learner, TrainReport};
+pub use learner::{Learner, NamedTensor, TrainReport};
 pub use mask::{Label, Mask, ScoreMap};
 pub use memory::{ClusterSummary, Memory, MemoryEvent};
 pub use node::{ImageNode, NodeId, NodeStats, PixelSamples};

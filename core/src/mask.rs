@@ -137,6 +137,11 @@ impl ScoreMap {
         &self.values
     }
 
+    /// The values, row-major, without a copy.
+    pub fn into_values(self) -> Vec<f32> {
+        self.values
+    }
+
     pub fn get(&self, x: usize, y: usize) -> f32 {
         self.values[y * self.width + x]
     }

@@ -225,6 +225,13 @@ impl Walk {
     }
 }
 
+impl WalkMeta {
+    /// Reads and checks a `walk.toml`: the camera and robot a live session needs.
+    pub fn read(path: &Path) -> Result<Self> {
+        read_meta(path)
+    }
+}
+
 fn read_meta(path: &Path) -> Result<WalkMeta> {
     let text = fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let raw: WalkToml = toml::from_str(&text).map_err(|e| Error::parse(path, None, None, e.to_string().trim_end()))?;

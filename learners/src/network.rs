@@ -133,6 +133,14 @@ impl<N: Network> Learner for NetworkLearner<N> {
         let (moments, steps) = crate::adam::load_checkpoint(&mut self.network.stacks_mut(), &expected, path)?;
         self.network.restore_optimiser(OptimiserState { moments, steps })
     }
+
+    fn export_weights(&self) -> Result<Vec<NamedTensor>> {
+        crate::weights::export_stacks(&self.network.stacks())
+    }
+
+    fn import_weights(&mut self, tensors: &[NamedTensor]) -> Result<()> {
+        crate::weights::import_stacks(&mut self.network.stacks_mut(), tensors)
+    }
 }
 
 #[cfg(test)]

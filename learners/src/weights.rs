@@ -9,13 +9,7 @@ use imost_core::Error;
 use imost_core::init::LinearInit;
 use safetensors::tensor::{Dtype, TensorView};
 
-/// One named f32 tensor held on the host.
-#[derive(Debug, Clone, PartialEq)]
-pub struct NamedTensor {
-    pub name: String,
-    pub shape: Vec<usize>,
-    pub values: Vec<f32>,
-}
+pub use imost_core::NamedTensor;
 
 /// The tensors of a stack of linear layers, in file order.
 pub fn stack_tensors(stack: &str, layers: &[LinearInit]) -> Vec<NamedTensor> {
@@ -63,11 +57,7 @@ pub trait WeightStack {
 
 /// Writes the weights of `stacks` to one file.
 pub fn save_stacks(stacks: &[&dyn WeightStack], path: &Path) -> imost_core::Result<()> {
-    let mut tensors = Vec::new();
-    for stack in stacks {
-        tensors.extend(stack.export()?);
-    }
-    save(&tensors, path)
+    save(&export_stacks(stacks)?, path)
 }
 
 /// Restores weights written by any backend into `stacks`; a missing tensor or another
@@ -80,6 +70,43 @@ pub fn load_stacks(stacks: &mut [&mut dyn WeightStack], path: &Path) -> imost_co
     let loaded = load(&expected, path)?;
     for stack in stacks.iter_mut() {
         stack.import(&loaded)?;
+    }
+    Ok(())
+}
+
+/// The weights of `stacks`, in file order.
+pub fn export_stacks(stacks: &[&dyn WeightStack]) -> imost_core::Result<Vec<NamedTensor>> {
+    let mut tensors = Vec::new();
+    for stack in stacks {
+        tensors.extend(stack.export()?);
+    }
+    Ok(tensors)
+}
+
+/// Puts `tensors` (as [`export_stacks`] gives them) into `stacks`; a missing, extra or
+/// reshaped tensor, or a non-finite value, is refused before any stack changes.
+pub fn import_stacks(stacks: &mut [&mut dyn WeightStack], tensors: &[NamedTensor]) -> imost_core::Result<()> {
+    let mut expected = Vec::new();
+    for stack in stacks.iter() {
+        expected.extend(stack.export()?);
+    }
+    if expected.len() != tensors.len() {
+        return Err(Error::shape("learner weights", format!("{} tensors", expected.len()), tensors.len()));
+    }
+    for (want, given) in expected.iter().zip(tensors) {
+        if want.name != given.name || want.shape != given.shape || given.values.len() != want.values.len() {
+            return Err(Error::shape(
+                format!("learner tensor `{}`", want.name),
+                format!("{:?}", want.shape),
+                format!("`{}` {:?}", given.name, given.shape),
+            ));
+        }
+        if let Some(bad) = given.values.iter().find(|v| !v.is_finite()) {
+            return Err(Error::InvalidInput(format!("learner tensor `{}` holds a non-finite value {bad}", given.name)));
+        }
+    }
+    for stack in stacks.iter_mut() {
+        stack.import(tensors)?;
     }
     Ok(())
 }

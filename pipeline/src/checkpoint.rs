@@ -45,6 +45,15 @@ pub struct StreamState {
     pub seconds: f64,
     /// Bytes of `events.jsonl` at the checkpoint: a resumed run cuts it back to this.
     pub events_bytes: u64,
+    /// Frames annotated before the robot had walked `d_max_m` past them, and frames whose
+    /// supervision a live session dropped.
+    #[serde(default)]
+    pub supervised_early: usize,
+    #[serde(default)]
+    pub supervision_dropped: usize,
+    /// A live session's last pose, when no frame was waiting at the checkpoint.
+    #[serde(default)]
+    pub last_pose: Option<imost_core::Pose>,
 }
 
 #[derive(Debug, serde::Serialize, serde::Deserialize)]
@@ -74,6 +83,11 @@ pub struct Identity {
 }
 
 impl Identity {
+    /// A live session's: its config's text, and no walk.
+    pub fn live(config_text: &str) -> Self {
+        Self { config_sha256: sha256(config_text.as_bytes()), walk_sha256: "live".to_owned() }
+    }
+
     pub fn of(config_text: &str, walk: &Walk) -> Result<Self> {
         let mut walk_bytes = read(&walk.root().join("walk.toml"))?;
         walk_bytes.extend(read(&walk.root().join("frames.csv"))?);

@@ -11,7 +11,9 @@ pub mod overlay;
 pub mod predict;
 pub mod report;
 mod resolution;
+pub mod session;
 pub mod stream;
 
 pub use predict::{LivePredictor, Prediction};
+pub use session::{Session, SessionOptions};
 pub use stream::{RunOptions, check_runnable, run, write_config_copy};

@@ -39,6 +39,14 @@ pub struct StreamReport {
     /// beside the learner on the current one, so these can add up to more than `seconds`.
     #[serde(default)]
     pub stage_seconds: StageSeconds,
+    /// Frames annotated before the robot had walked `online.d_max_m` past them (by
+    /// `online.supervision_timeout_s` or `online.max_waiting_frames`).
+    #[serde(default)]
+    pub supervised_early: usize,
+    /// Frames whose supervision a live session dropped because its learner was behind
+    /// (0 on a walk, where the loop waits instead).
+    #[serde(default)]
+    pub supervision_dropped: usize,
 }
 
 /// Busy time of each stage of the online loop, summed over the stream.

@@ -10,33 +10,31 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
-use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::mpsc;
 use std::time::Instant;
 
 use imost_core::confidence::{self, Calibration, Ramp};
 use imost_core::config::{Components, PipelineConfig};
 use imost_core::footprint::{FootprintParams, project_footprints};
-use imost_core::init::{SeededRng, rng_for};
+use imost_core::init::rng_for;
 use imost_core::metrics::{BinaryMetrics, ContinualMetrics, DECISION_THRESHOLD, MetricsAccumulator};
-use imost_core::node::{NodeStats, PixelSamples};
 use imost_core::resolution::ResolutionConfig;
 use imost_core::walk::{Frame, Walk};
 use imost_core::{
-    Annotator, Error, FeatureExtractor, FeatureMap, ImageNode, Label, Learner, Mask, Memory, Pose, RefineGuide,
-    Refiner, Result, RgbImage, ScoreMap,
+    Error, FeatureExtractor, FeatureMap, Label, Learner, Mask, Memory, Pose, RefineGuide, Refiner, Result, RgbImage,
+    ScoreMap,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::checkpoint::{self, StreamState};
+use crate::checkpoint::{self};
 use crate::decision::SceneDecision;
-use crate::overlay::{write_annotation_overlay, write_overlay};
+use crate::overlay::write_overlay;
 use crate::report::{
     AnnotationCounts, ConfidenceReport, LookAtReport, MemoryReport, RunReport, SceneMetrics, SelfCheck, SelfCheckScene,
-    StageSeconds, StreamReport, UnknownReport, UnknownShares, write_atomically,
+    StreamReport, UnknownReport, UnknownShares, write_atomically,
 };
 use crate::resolution::Sizes;
+use crate::session::{Incoming, Learning, Position, Session, SessionOptions};
 
 /// How a run reports progress and where it writes.
 #[derive(Debug, Clone)]
@@ -77,10 +75,10 @@ pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result
     check_runnable(config, walk)?;
     // Decoded first: a bad picture is refused before the stream, not after it.
     let pictures = load_pictures(&options.look_at, &walk.meta.camera)?;
-    let mut components = config.build()?;
+    let components = config.build()?;
     fs::create_dir_all(&options.out).map_err(|e| Error::io(&options.out, e))?;
     let test_set = TestSet::load(walk, &components, &config.resolution, options.quiet)?;
-    let stream = stream(config, walk, &mut components, &test_set, options)?;
+    let (stream, components) = stream(config, walk, components, &test_set, options)?;
     let calibration = calibrate(config, components.memory.as_ref(), components.learner.as_ref())?;
     let decision = decide(config, components.memory.as_ref(), components.learner.as_ref(), calibration)?;
     let decision = decision.as_ref();
@@ -283,7 +281,7 @@ pub(crate) struct Maps {
 
 impl Maps {
     /// The maps at the input's size of `sizes`.
-    fn at_input(self, sizes: &Sizes) -> Result<Self> {
+    pub(crate) fn at_input(self, sizes: &Sizes) -> Result<Self> {
         let confidence = match self.confidence {
             Some((confidence, gated)) => Some((sizes.map_to_input(confidence)?, sizes.map_to_input(gated)?)),
             None => None,
@@ -327,7 +325,7 @@ pub(crate) fn image_maps_timed(predictor: Predictor, image: &RgbImage, gate: Opt
 
 /// The maps of one image's `features`: the (refined) traversability and, with `gate`,
 /// the confidence and the (refined) traversability × confidence, at the features' size.
-fn maps_of(
+pub(crate) fn maps_of(
     predictor: Predictor,
     features: &FeatureMap,
     guide: Option<&RefineGuide>,
@@ -471,9 +469,9 @@ fn progress_bar(len: usize, message: &'static str, quiet: bool) -> ProgressBar {
     bar
 }
 
-/// Train frames prepared ahead of the learner: enough to hide an uneven frame, few
+/// Train frames handed on ahead of the learner: enough to hide an uneven frame, few
 /// enough that their feature maps stay small beside the memory.
-const PREPARE_AHEAD: usize = 2;
+const PREPARE_AHEAD: u64 = 2;
 
 /// The trained `components` as a predictor, ungated, at the working size of `resolution`.
 pub(crate) fn predictor<'a>(
@@ -511,7 +509,11 @@ pub(crate) fn decide(
 
 /// The confidence map's calibration on the memory as it is now (see
 /// [`imost_core::confidence`]), from a generator of its own so no other draw moves.
-fn calibrate(config: &PipelineConfig, memory: &dyn Memory, learner: &dyn Learner) -> Result<Option<Calibration>> {
+pub(crate) fn calibrate(
+    config: &PipelineConfig,
+    memory: &dyn Memory,
+    learner: &dyn Learner,
+) -> Result<Option<Calibration>> {
     confidence::calibrate(
         memory,
         learner,
@@ -520,412 +522,155 @@ fn calibrate(config: &PipelineConfig, memory: &dyn Memory, learner: &dyn Learner
     )
 }
 
-/// One train frame's features and mask, made on the preparing thread. Nothing in it
-/// depends on the learner, so preparing ahead changes no number.
-struct PreparedFrame {
-    /// Features and the annotator's mask, at the working size.
-    features: FeatureMap,
-    mask: Mask,
-    /// The mask at the input's size and the frame's ground truth, when it has one.
-    scored: Option<(Mask, Mask)>,
-    extract_seconds: f64,
-    annotate_seconds: f64,
-}
-
-/// What the preparing thread needs of the run: the walk, the poses and the two
-/// components that never learn.
-struct Preparer<'a> {
-    walk: &'a Walk,
-    train: &'a [&'a Frame],
-    poses: &'a [Pose],
-    params: FootprintParams,
-    extractor: &'a dyn FeatureExtractor,
-    annotator: &'a dyn Annotator,
-    resolution: ResolutionConfig,
-    /// Where to write every `n`-th train frame's annotation, if anywhere.
-    annotations: Option<(PathBuf, usize)>,
-}
-
-impl Preparer<'_> {
-    /// Features (paper Sec. III-A), footprint prompts (eq. 1) and the annotator's mask
-    /// (Sec. III-B) of train frame `i`, at the working size.
-    fn prepare(&self, i: usize) -> Result<PreparedFrame> {
-        let (frame, meta) = (self.train[i], &self.walk.meta);
-        let started = Instant::now();
-        let image = self.walk.load_image(frame)?;
-        let sizes = Sizes::of(&self.resolution, image.width(), image.height());
-        let image = sizes.image(&image);
-        let features = self.extractor.extract(&image)?;
-        let extracted = Instant::now();
-        let prompts = project_footprints(
-            &sizes.camera(&meta.camera),
-            &meta.base_from_camera,
-            &meta.base_from_footprint,
-            self.poses,
-            i,
-            &self.params,
-        );
-        let truth = self.walk.load_mask(frame)?;
-        let working_truth = truth.as_ref().map(|t| sizes.mask_to_working(t)).transpose()?;
-        let mask = self.annotator.annotate_with_truth(&image, &features, &prompts, working_truth.as_ref())?;
-        if let Some((dir, every)) = &self.annotations
-            && i.is_multiple_of(*every)
-        {
-            let path = dir.join(format!("{}_{:06}.png", frame.scene, frame.index));
-            write_annotation_overlay(&path, &image, &prompts, &mask, working_truth.as_ref())?;
-        }
-        // The annotation is scored at the input's size, as the predictions are.
-        let scored = truth.map(|truth| Ok::<_, Error>((sizes.mask_to_input(&mask)?, truth))).transpose()?;
-        Ok(PreparedFrame {
-            features,
-            mask,
-            scored,
-            extract_seconds: (extracted - started).as_secs_f64(),
-            annotate_seconds: extracted.elapsed().as_secs_f64(),
-        })
-    }
-
-    /// Prepares the train frames from `start` on, in order, into `sender`, stopping at
-    /// the first error (which is sent) or when the learner's side hangs up.
-    fn run(&self, start: usize, sender: &mpsc::SyncSender<Result<PreparedFrame>>) {
-        for i in start..self.train.len() {
-            let prepared = self.prepare(i);
-            let failed = prepared.is_err();
-            if sender.send(prepared).is_err() || failed {
-                return;
-            }
-        }
-    }
-}
-
+/// The online loop on `walk`'s train frames, through a [`Session`]: each frame handed
+/// to it in order, the learner looked at after each stage's last frame (the accuracy
+/// matrix's rows) and at each checkpoint, with the session held at exactly that frame.
+/// Gives the components back with the stream's outcome.
 fn stream(
     config: &PipelineConfig,
     walk: &Walk,
-    components: &mut Components,
+    mut components: Components,
     test_set: &TestSet,
     options: &RunOptions,
-) -> Result<StreamOutcome> {
+) -> Result<(StreamOutcome, Components)> {
     let train: Vec<&Frame> = walk.train_frames().collect();
     let poses: Vec<Pose> = train.iter().map(|f| f.world_from_base).collect();
-    let preparer = Preparer {
-        walk,
-        train: &train,
-        poses: &poses,
-        params: FootprintParams { d_max_m: config.online.d_max_m, footprint_width_m: walk.meta.footprint_width_m },
-        extractor: &*components.extractor,
-        annotator: &*components.annotator,
-        resolution: config.resolution,
-        annotations: match options.annotations_every {
-            Some(every) if every > 0 => {
-                let dir = options.out.join("annotations");
-                fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
-                Some((dir, every))
-            }
-            _ => None,
-        },
-    };
-    let refiner = components.refiner.as_deref();
-    let (memory, learner) = (&mut components.memory, &mut components.learner);
-    // The learner's small matrices gain nothing from threads, and in the shared rayon
-    // pool its GEMMs would queue behind the extractor's jobs: it gets a pool of its own.
-    let learner_pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .thread_name(|_| "imost-learn".to_owned())
-        .build()
-        .map_err(|e| Error::InvalidInput(format!("cannot start the learner's thread: {e}")))?;
     let identity = checkpoint::Identity::of(
         &serde_json::to_string(config).map_err(|e| Error::InvalidInput(format!("cannot encode the config: {e}")))?,
         walk,
     )?;
     let restored = if options.resume {
-        checkpoint::load(&options.out, &identity, memory.as_mut(), learner.as_mut())?
+        checkpoint::load(&options.out, &identity, components.memory.as_mut(), components.learner.as_mut())?
     } else {
         None
     };
-    let mut learning = Learning::new(config, options, restored.as_ref().map_or(0, |(state, _)| state.events_bytes))?;
+    let events = options.out.join("events.jsonl");
+    let mut learning =
+        Learning::new(config, Some(&events), restored.as_ref().map_or(0, |(state, _)| state.events_bytes))?;
     let (mut stages, mut stage_ends, mut stage_rows) = (Vec::new(), Vec::new(), Vec::new());
-    let (mut start, mut seconds_before) = (0, 0.0);
+    let (mut start, mut seconds_before, mut travel_m) = (0, 0.0, 0.0);
     if let Some((state, annotation)) = restored {
         start = state.position;
         seconds_before = state.seconds;
+        travel_m = state.travel_m;
         learning.restore(&state, annotation);
         (stages, stage_ends, stage_rows) = (state.stages, state.stage_ends, state.stage_rows);
     }
-    // Feature extraction and annotation of the next frames run on their own thread,
-    // beside the learner's steps on this one (paper Fig. 2's stages as a pipeline).
-    std::thread::scope(|scope| {
-        let (sender, prepared) = mpsc::sync_channel(PREPARE_AHEAD);
-        let preparer = &preparer;
-        std::thread::Builder::new()
-            .name("imost-prepare".to_owned())
-            .spawn_scoped(scope, move || preparer.run(start, &sender))
-            .map_err(|e| Error::io(&options.out, e))?;
-        let mut evaluation_seconds = 0.0;
-        // A stage is a contiguous run of one scene's train frames: a scene the walk comes
-        // back to gets a stage at each visit, so what is forgotten between them is measured.
-        let stage_end: Vec<bool> =
-            (0..train.len()).map(|i| train.get(i + 1).is_none_or(|next| next.scene != train[i].scene)).collect();
-        let continual = config.eval.continual && !test_set.frames.is_empty();
-        let holding_out = self_checking(config, test_set);
-        let bar = progress_bar(train.len(), "stream", options.quiet);
-        let started = Instant::now();
-        bar.set_position(start as u64);
-        for (i, frame) in train.iter().enumerate().skip(start) {
-            let next = prepared
-                .recv()
-                .map_err(|_| Error::InvalidInput("the feature and annotation thread stopped".to_owned()))??;
-            if i > 0 {
-                learning.travel_m += (poses[i].translation.vector - poses[i - 1].translation.vector).norm();
-            }
-            // A held-out stretch of the self-check is seen, never learnt from.
-            if !(holding_out && config.eval.is_held_out(i)) {
-                learner_pool.install(|| learning.learn(frame, next, memory.as_mut(), learner.as_mut()))?;
-            }
-            bar.inc(1);
-            // The last stage's row is the final evaluation, scored after the stream.
-            if continual && stage_end[i] && i + 1 < train.len() {
-                let scoring = Instant::now();
-                let calibration =
-                    if config.confidence.gate { calibrate(config, memory.as_ref(), learner.as_ref())? } else { None };
-                let gate = calibration.map(|c| Gate::of(c, config));
-                let decision = decide(config, memory.as_ref(), learner.as_ref(), calibration)?;
-                let predictor = Predictor {
-                    extractor: preparer.extractor,
-                    learner: learner.as_ref(),
-                    refiner,
-                    gate,
-                    decision: decision.as_ref(),
-                    resolution: config.resolution,
-                };
-                let row: Vec<BinaryMetrics> =
-                    test_set.score(walk, predictor)?.iter().map(MetricsAccumulator::finish).collect();
-                evaluation_seconds += scoring.elapsed().as_secs_f64();
-                stages.push(frame.scene.clone());
-                stage_ends.push(i + 1);
-                stage_rows.push(row);
-            }
-            if options.checkpoint_every.is_some_and(|n| n > 0 && (i + 1) % n == 0) && i + 1 < train.len() {
-                let scoring = Instant::now();
-                let state = learning.state(
-                    i + 1,
-                    (stages.clone(), stage_ends.clone(), stage_rows.clone()),
-                    seconds_before + started.elapsed().as_secs_f64() - evaluation_seconds,
-                )?;
-                checkpoint::save(
-                    &options.out,
-                    &identity,
-                    &state,
-                    memory.as_ref(),
-                    learner.as_ref(),
-                    &learning.annotation,
-                )?;
-                evaluation_seconds += scoring.elapsed().as_secs_f64();
-            }
-        }
-        bar.finish_and_clear();
-        // A ceiling's offline training on what the memory holds (`online.final_steps`,
-        // 0 in every method), before the final evaluation.
-        if config.online.final_steps > 0 {
-            let training = Instant::now();
-            learner_pool
-                .install(|| learning.train_steps(config.online.final_steps, memory.as_mut(), learner.as_mut()))?;
-            learning.stage_seconds.learn += training.elapsed().as_secs_f64();
-        }
-        // The online loop's own time: the stage evaluations and checkpoints are not part of it.
-        let seconds = (seconds_before + started.elapsed().as_secs_f64() - evaluation_seconds).max(0.0);
-        Ok(StreamOutcome {
-            annotation: learning.has_annotation_truth.then(|| learning.annotation.finish()),
-            annotation_per_scene: learning.annotation_per_scene.clone(),
-            report: learning.finish(train.len(), seconds)?,
-            stages,
-            stage_ends,
-            stage_rows,
-            last_stage: train.last().map(|f| f.scene.clone()),
-        })
-    })
-}
-
-/// The learner's side of the online loop: nodes, memory, learner steps and counters.
-struct Learning<'c> {
-    online: &'c imost_core::config::OnlineConfig,
-    node_rng: SeededRng,
-    sample_rng: SeededRng,
-    step_rng: SeededRng,
-    events_path: PathBuf,
-    events: std::io::BufWriter<fs::File>,
-    annotation: MetricsAccumulator,
-    annotation_per_scene: Vec<AnnotationCounts>,
-    has_annotation_truth: bool,
-    without_supervision: usize,
-    offered: usize,
-    steps: usize,
-    final_loss: Option<f32>,
-    travel_m: f64,
-    stage_seconds: StageSeconds,
-}
-
-impl<'c> Learning<'c> {
-    /// A fresh learner side whose `events.jsonl` keeps its first `events_bytes` (those
-    /// of the checkpoint it resumes from; 0 for a fresh start, or a resume without one).
-    fn new(config: &'c PipelineConfig, options: &RunOptions, events_bytes: u64) -> Result<Self> {
-        let events_path = options.out.join("events.jsonl");
-        let mut file = fs::OpenOptions::new()
-            .create(true)
-            .write(true)
-            .truncate(false)
-            .open(&events_path)
-            .map_err(|e| Error::io(&events_path, e))?;
-        file.set_len(events_bytes).map_err(|e| Error::io(&events_path, e))?;
-        std::io::Seek::seek(&mut file, std::io::SeekFrom::End(0)).map_err(|e| Error::io(&events_path, e))?;
-        let events = std::io::BufWriter::new(file);
-        Ok(Self {
-            online: &config.online,
-            node_rng: rng_for(config.seed, "node.pixels"),
-            sample_rng: rng_for(config.seed, "memory.sample"),
-            step_rng: rng_for(config.seed, "learner.step"),
-            events_path,
-            events,
-            annotation: MetricsAccumulator::new(),
-            annotation_per_scene: Vec::new(),
-            has_annotation_truth: false,
-            without_supervision: 0,
-            offered: 0,
-            steps: 0,
-            final_loss: None,
-            travel_m: 0.0,
-            stage_seconds: StageSeconds::default(),
-        })
-    }
-
-    /// One train frame: its image node N(F, M, V) into the memory (Sec. III-C), then K
-    /// learner steps on batches the memory samples, with per-node losses fed back.
-    fn learn(
-        &mut self,
-        frame: &Frame,
-        prepared: PreparedFrame,
-        memory: &mut dyn Memory,
-        learner: &mut dyn Learner,
-    ) -> Result<()> {
-        let started = Instant::now();
-        self.stage_seconds.extract += prepared.extract_seconds;
-        self.stage_seconds.annotate += prepared.annotate_seconds;
-        let PreparedFrame { features, mask, scored, .. } = prepared;
-        if let Some((annotation, truth)) = scored {
-            let scores: Vec<f32> =
-                annotation.labels().iter().map(|l| f32::from(u8::from(*l == Label::Traversable))).collect();
-            self.annotation.push(&scores, truth.labels())?;
-            self.has_annotation_truth = true;
-            let at = match self.annotation_per_scene.iter().position(|c| c.scene == frame.scene) {
-                Some(at) => at,
-                None => {
-                    self.annotation_per_scene
-                        .push(AnnotationCounts { scene: frame.scene.clone(), ..Default::default() });
-                    self.annotation_per_scene.len() - 1
-                }
-            };
-            self.annotation_per_scene[at].add(annotation.labels(), truth.labels());
-        }
-        if mask.count(Label::Traversable) < self.online.min_traversable_pixels {
-            self.without_supervision += 1;
-            self.stage_seconds.learn += started.elapsed().as_secs_f64();
-            return Ok(());
-        }
-        let node = ImageNode {
+    let annotations = match options.annotations_every {
+        Some(every) if every > 0 => Some((options.out.join("annotations"), every)),
+        _ => None,
+    };
+    let position = Position { learned: start as u64, last_pose: start.checked_sub(1).map(|i| poses[i]), travel_m };
+    let session_options = SessionOptions { events: None, annotations };
+    let mut session = Session::start(config, walk.meta.clone(), components, learning, position, session_options, true)?;
+    // A stage is a contiguous run of one scene's train frames: a scene the walk comes
+    // back to gets a stage at each visit, so what is forgotten between them is measured.
+    let stage_end: Vec<bool> =
+        (0..train.len()).map(|i| train.get(i + 1).is_none_or(|next| next.scene != train[i].scene)).collect();
+    let continual = config.eval.continual && !test_set.frames.is_empty();
+    let holding_out = self_checking(config, test_set);
+    let checkpoint_after = |i: usize| options.checkpoint_every.is_some_and(|n| n > 0 && (i + 1) % n == 0);
+    // The frames after which the loop looks at the learner; the last stage's row is the
+    // final evaluation, scored after the stream.
+    let mut looks = (start..train.len())
+        .filter(|&i| i + 1 < train.len() && ((continual && stage_end[i]) || checkpoint_after(i)))
+        .peekable();
+    session.hold_after(looks.peek().map(|&i| i as u64));
+    let bar = progress_bar(train.len(), "stream", options.quiet);
+    let started = Instant::now();
+    let mut evaluation_seconds = 0.0;
+    bar.set_position(start as u64);
+    for (i, frame) in train.iter().enumerate().skip(start) {
+        let loading = Instant::now();
+        let image = walk.load_image(frame)?;
+        let truth = walk.load_mask(frame)?;
+        session.push(Incoming {
             id: frame.index,
             scene: frame.scene.clone(),
-            world_from_base: frame.world_from_base,
-            travel_m: self.travel_m,
-            stats: NodeStats::of_traversable(&features, &mask)?,
-            samples: PixelSamples::draw(&features, &mask, self.online.pixels_per_node, &mut self.node_rng)?,
-        };
-        drop(features);
-        self.offered += 1;
-        for event in memory.insert(node) {
-            let line = serde_json::json!({ "frame": frame.index, "event": event });
-            writeln!(self.events, "{line}").map_err(|e| Error::io(&self.events_path, e))?;
+            image,
+            truth,
+            world_from_base: poses[i],
+            stamp_s: frame.timestamp_s,
+            // A held-out stretch of the self-check is seen, never learnt from.
+            learn: !(holding_out && config.eval.is_held_out(i)),
+            load_seconds: loading.elapsed().as_secs_f64(),
+        })?;
+        if i + 1 == train.len() {
+            session.flush()?;
         }
-        self.train_steps(self.online.steps_per_frame, memory, learner)?;
-        self.stage_seconds.learn += started.elapsed().as_secs_f64();
-        Ok(())
-    }
-
-    /// `steps` learner steps on batches the memory samples, with per-node losses fed
-    /// back; stops early on an empty memory.
-    fn train_steps(&mut self, steps: usize, memory: &mut dyn Memory, learner: &mut dyn Learner) -> Result<()> {
-        for _ in 0..steps {
-            let report = {
-                let batch = memory.sample(self.online.batch_nodes, &mut self.sample_rng);
-                if batch.is_empty() {
-                    break;
-                }
-                learner.train_step(&batch, &mut self.step_rng)?
-            };
-            memory.report_losses(&report.node_losses);
-            self.final_loss = Some(report.loss);
-            self.steps += 1;
+        while let Some(&at) = looks.peek()
+            && session.counts().1 > at as u64
+        {
+            session.wait_learned(at as u64 + 1)?;
+            let looking = Instant::now();
+            if continual && stage_end[at] {
+                let row = session.with_learning(|state| {
+                    let (extractor, refiner) = session.predicting();
+                    let (memory, learner) = (state.memory.as_ref(), state.learner.as_ref());
+                    let calibration = if config.confidence.gate { calibrate(config, memory, learner)? } else { None };
+                    let gate = calibration.map(|c| Gate::of(c, config));
+                    let decision = decide(config, memory, learner, calibration)?;
+                    let predictor = Predictor {
+                        extractor,
+                        learner,
+                        refiner,
+                        gate,
+                        decision: decision.as_ref(),
+                        resolution: config.resolution,
+                    };
+                    Ok::<_, Error>(
+                        test_set.score(walk, predictor)?.iter().map(MetricsAccumulator::finish).collect::<Vec<_>>(),
+                    )
+                })??;
+                stages.push(train[at].scene.clone());
+                stage_ends.push(at + 1);
+                stage_rows.push(row);
+            }
+            if checkpoint_after(at) {
+                let seconds = seconds_before + started.elapsed().as_secs_f64() - evaluation_seconds;
+                let rows = (stages.clone(), stage_ends.clone(), stage_rows.clone());
+                session.with_learning(|state| {
+                    let saved = state.learning.state(at + 1, rows, seconds)?;
+                    checkpoint::save(
+                        &options.out,
+                        &identity,
+                        &saved,
+                        state.memory.as_ref(),
+                        state.learner.as_ref(),
+                        &state.learning.annotation,
+                    )
+                })??;
+            }
+            evaluation_seconds += looking.elapsed().as_secs_f64();
+            looks.next();
+            session.hold_after(looks.peek().map(|&i| i as u64));
         }
-        Ok(())
+        // The annotating and learning threads stay at most a few frames behind.
+        session.wait_learned(session.counts().1.saturating_sub(PREPARE_AHEAD))?;
+        bar.inc(1);
     }
-
-    /// The state a checkpoint saves, after `position` train frames; flushes the events.
-    fn state(
-        &mut self,
-        position: usize,
-        (stages, stage_ends, stage_rows): (Vec<String>, Vec<usize>, Vec<Vec<BinaryMetrics>>),
-        seconds: f64,
-    ) -> Result<StreamState> {
-        self.events.flush().map_err(|e| Error::io(&self.events_path, e))?;
-        let file = self.events.get_ref();
-        file.sync_all().map_err(|e| Error::io(&self.events_path, e))?;
-        let events_bytes = file.metadata().map_err(|e| Error::io(&self.events_path, e))?.len();
-        Ok(StreamState {
-            position,
-            without_supervision: self.without_supervision,
-            offered: self.offered,
-            steps: self.steps,
-            final_loss: self.final_loss,
-            travel_m: self.travel_m,
-            has_annotation_truth: self.has_annotation_truth,
-            annotation_per_scene: self.annotation_per_scene.clone(),
-            node_rng: self.node_rng.clone(),
-            sample_rng: self.sample_rng.clone(),
-            step_rng: self.step_rng.clone(),
-            stages,
-            stage_ends,
-            stage_rows,
-            seconds,
-            events_bytes,
-        })
+    bar.finish_and_clear();
+    let (components, mut learning) = session.finish()?;
+    let mut components = components;
+    // A ceiling's offline training on what the memory holds (`online.final_steps`,
+    // 0 in every method), before the final evaluation.
+    if config.online.final_steps > 0 {
+        let training = Instant::now();
+        learning.train_steps(config.online.final_steps, components.memory.as_mut(), components.learner.as_mut())?;
+        learning.stage_seconds.learn += training.elapsed().as_secs_f64();
     }
-
-    /// Takes up a checkpoint's counters, RNG states and annotation pixels.
-    fn restore(&mut self, state: &StreamState, annotation: MetricsAccumulator) {
-        self.without_supervision = state.without_supervision;
-        self.offered = state.offered;
-        self.steps = state.steps;
-        self.final_loss = state.final_loss;
-        self.travel_m = state.travel_m;
-        self.has_annotation_truth = state.has_annotation_truth;
-        self.annotation_per_scene = state.annotation_per_scene.clone();
-        self.node_rng = state.node_rng.clone();
-        self.sample_rng = state.sample_rng.clone();
-        self.step_rng = state.step_rng.clone();
-        self.annotation = annotation;
-    }
-
-    fn finish(mut self, train_frames: usize, seconds: f64) -> Result<StreamReport> {
-        self.events.flush().map_err(|e| Error::io(&self.events_path, e))?;
-        Ok(StreamReport {
-            train_frames,
-            frames_without_supervision: self.without_supervision,
-            nodes_offered: self.offered,
-            learner_steps: self.steps,
-            final_loss: self.final_loss,
-            seconds,
-            frames_per_second: if seconds > 0.0 { train_frames as f64 / seconds } else { 0.0 },
-            stage_seconds: self.stage_seconds,
-        })
-    }
+    // The online loop's own time: the stage evaluations and checkpoints are not part of it.
+    let seconds = (seconds_before + started.elapsed().as_secs_f64() - evaluation_seconds).max(0.0);
+    let outcome = StreamOutcome {
+        annotation: learning.has_annotation_truth.then(|| learning.annotation.finish()),
+        annotation_per_scene: learning.annotation_per_scene.clone(),
+        report: learning.finish(train.len(), seconds)?,
+        stages,
+        stage_ends,
+        stage_rows,
+        last_stage: train.last().map(|f| f.scene.clone()),
+    };
+    Ok((outcome, components))
 }
 
 type Evaluation = (BinaryMetrics, Vec<SceneMetrics>, Option<ConfidenceReport>);

@@ -15,4 +15,5 @@ mod pipeline;
 mod plugin;
 mod predict;
 mod resolution;
+mod session;
 mod slurm;

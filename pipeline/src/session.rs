@@ -756,21 +756,18 @@ impl Session {
         self.last = Some((world_from_base, stamp_s));
         self.next += 1;
         self.waiting.push_back(Waiting { world_from_base, stamp_s, work });
-        loop {
-            let Some(oldest_stamp_s) = self.waiting.front().map(|w| w.stamp_s) else { break };
+        while let Some(oldest_stamp_s) = self.waiting.front().map(|w| w.stamp_s) {
             let poses: Vec<Pose> = self.waiting.iter().map(|w| w.world_from_base).collect();
             let walked_past =
                 look_ahead(&poses, &self.meta.base_from_footprint, 0, self.config.online.d_max_m).end < poses.len();
+            let timed_out = stamp_s - oldest_stamp_s > self.config.online.supervision_timeout_s;
             if walked_past {
                 self.dispatch_oldest(false)?;
-                continue;
-            }
-            let timed_out = stamp_s - oldest_stamp_s > self.config.online.supervision_timeout_s;
-            if timed_out || self.waiting.len() > self.config.online.max_waiting_frames {
+            } else if timed_out || self.waiting.len() > self.config.online.max_waiting_frames {
                 self.dispatch_oldest(true)?;
-                continue;
+            } else {
+                break;
             }
-            break;
         }
         Ok(())
     }

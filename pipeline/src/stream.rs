@@ -569,7 +569,7 @@ fn stream(
         (0..train.len()).map(|i| train.get(i + 1).is_none_or(|next| next.scene != train[i].scene)).collect();
     let continual = config.eval.continual && !test_set.frames.is_empty();
     let holding_out = self_checking(config, test_set);
-    let checkpoint_after = |i: usize| options.checkpoint_every.is_some_and(|n| n > 0 && (i + 1) % n == 0);
+    let checkpoint_after = |i: usize| options.checkpoint_every.is_some_and(|n| n > 0 && (i + 1).is_multiple_of(n));
     // The frames after which the loop looks at the learner; the last stage's row is the
     // final evaluation, scored after the stream.
     let mut looks = (start..train.len())

@@ -191,10 +191,15 @@ fn a_memory_crate_and_one_manifest_line_make_a_listed_conforming_plugin() {
             .collect();
     let cargo = |args: &[&str]| {
         let mut command = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
-        command.current_dir(&workspace).env("CARGO_TARGET_DIR", &target).args(args);
+        command.current_dir(&workspace).env("CARGO_TARGET_DIR", &target);
+        // The features go to cargo, after its subcommand and before any `--` (after it
+        // they would be the test binary's arguments).
+        let (subcommand, rest) = args.split_first().expect("a cargo subcommand");
+        command.arg(subcommand);
         if !features.is_empty() {
             command.arg("--features").arg(features.join(","));
         }
+        command.args(rest);
         command
     };
     // The same selection as the build that seeded the target (`cargo test --workspace`),

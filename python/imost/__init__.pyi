@@ -1,0 +1,9 @@
+from typing import Any, Dict
+
+from ._imost import ImostError as ImostError
+from ._imost import PathLike, Session as Session
+from ._imost import render_walk as render_walk
+
+def run(config: str, walk: PathLike, out: PathLike) -> Dict[str, Any]: ...
+def ablate(ablation: PathLike, out: PathLike, jobs: int = 1) -> Dict[str, Any]: ...
+def report(session: Session) -> Dict[str, Any]: ...

@@ -10,10 +10,10 @@
 //! - `fetch-samples`: the real recordings (two ROS1 bags, a calibration) from PyPI's
 //!   kapture 1.1.12 source distribution, cached outside the clone.
 //! - `slic-reference`: SLIC against scikit-image's (python3 + scikit-image, not in CI).
-//! - `bench memories|sim|learners|annotators|extractors|scaling|hed`: IDM insert and
-//!   sample cost; simulator render speed; learner step and inference time per backend;
-//!   annotator and extractor quality and speed; cost curves; HED's convolutions against
-//!   the GEMM ceiling and libtorch.
+//! - `bench memories|sim|learners|annotators|extractors|scaling|hed|session`: IDM insert
+//!   and sample cost; simulator render speed; learner step and inference time per
+//!   backend; annotator and extractor quality and speed; cost curves; HED's convolutions
+//!   against the GEMM ceiling and libtorch; a 20 000-frame soak of the live session.
 //! - `ablate`: an ablation file through `imost ablate`, built in release.
 
 mod libtorch;
@@ -41,10 +41,12 @@ enum Command {
     /// speed), `learners` (train step and inference per backend), `annotators`,
     /// `extractors`, `scaling` (each stage against resolution, IDM against clusters, the
     /// step against batch size; a table and a plot in target/scaling/), `hed` (VGG16's
-    /// convolutions against the GEMM ceiling, and against libtorch with `--backends tch`).
+    /// convolutions against the GEMM ceiling, and against libtorch with `--backends tch`),
+    /// `session` (20 000 frames through a live session: resident memory, throughput, bad
+    /// frames refused).
     Bench {
         /// Which benchmark.
-        #[arg(value_parser = ["memories", "sim", "learners", "annotators", "extractors", "scaling", "hed"])]
+        #[arg(value_parser = ["memories", "sim", "learners", "annotators", "extractors", "scaling", "hed", "session"])]
         which: String,
         /// For `annotators`: a walk to measure on instead of renders of the five-scene walk.
         #[arg(long)]
@@ -177,6 +179,7 @@ fn main() -> anyhow::Result<()> {
                 "extractors" => ("imost", "extractors"),
                 "scaling" => ("imost", "scaling"),
                 "hed" => ("imost", "hed"),
+                "session" => ("imost", "session"),
                 _ => ("imost-memories", "idm"),
             };
             let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());

@@ -15,5 +15,5 @@ pub mod session;
 pub mod stream;
 
 pub use predict::{LivePredictor, Prediction};
-pub use session::{Session, SessionOptions};
+pub use session::{Annotation, Session, SessionOptions};
 pub use stream::{RunOptions, check_runnable, run, write_config_copy};

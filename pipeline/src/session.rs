@@ -102,8 +102,20 @@ pub(crate) struct PreparedFrame {
     mask: Mask,
     /// The mask at the input's size and the frame's ground truth, when it has one.
     scored: Option<(Mask, Mask)>,
+    /// The projected footprints (the prompts' points), at the working size.
+    footprints: Vec<(f64, f64)>,
     extract_seconds: f64,
     annotate_seconds: f64,
+}
+
+/// The latest annotation a session made: the frame's sequence number, its mask and the
+/// projected footprints it grew from, both at the input's size.
+#[derive(Debug, Clone)]
+pub struct Annotation {
+    pub frame: u64,
+    pub mask: Mask,
+    /// (x, y) pixels of the footprints ahead of the frame that fell inside its image.
+    pub footprints: Vec<(f64, f64)>,
 }
 
 /// What the learning thread is given, in order.
@@ -331,8 +343,8 @@ pub(crate) struct LearnState {
     /// The last sequence number that may be learnt from, while the caller looks.
     hold: Option<u64>,
     failure: Option<String>,
-    /// The latest annotation: the frame's id, its sizes and its mask at the working size.
-    last_annotation: Option<(u64, Sizes, Mask)>,
+    /// The latest annotation at the working size, with its frame's sizes.
+    last_annotation: Option<(Sizes, Annotation)>,
 }
 
 /// What the caller's thread predicts with: the learner's weights after a frame, and the
@@ -598,13 +610,23 @@ impl Session {
         self.shared.lock().as_ref().map_or_else(Vec::new, |s| s.memory.clusters())
     }
 
-    /// The latest annotation: the frame's sequence number and its mask at the input's size.
-    pub fn last_annotation(&self) -> Result<Option<(u64, Mask)>> {
+    /// The latest annotation, at the input's size (kept once the session predicts).
+    pub fn last_annotation(&self) -> Result<Option<Annotation>> {
         let guard = self.shared.lock();
-        match guard.as_ref().and_then(|s| s.last_annotation.as_ref()) {
-            Some((id, sizes, mask)) => Ok(Some((*id, sizes.mask_to_input(mask)?))),
-            None => Ok(None),
-        }
+        let Some((sizes, Annotation { frame, mask, footprints })) =
+            guard.as_ref().and_then(|s| s.last_annotation.as_ref())
+        else {
+            return Ok(None);
+        };
+        let (sx, sy) = (
+            f64::from(sizes.input.0) / f64::from(sizes.working.0),
+            f64::from(sizes.input.1) / f64::from(sizes.working.1),
+        );
+        Ok(Some(Annotation {
+            frame: *frame,
+            mask: sizes.mask_to_input(mask)?,
+            footprints: footprints.iter().map(|(x, y)| (x * sx, y * sy)).collect(),
+        }))
     }
 
     /// The counters of the learning side so far.
@@ -957,6 +979,7 @@ impl Annotating {
             features,
             mask,
             scored,
+            footprints: prompts.points.iter().map(|p| (p.x, p.y)).collect(),
             extract_seconds,
             annotate_seconds: started.elapsed().as_secs_f64(),
         })
@@ -981,13 +1004,18 @@ fn learn_in_order(
             ToLearn::Skip => Ok(()),
             ToLearn::Failed(e) => Err(e),
             ToLearn::Learn(prepared) => {
-                let id = prepared.info.id;
-                let mask = prepared.mask.clone();
-                let sizes = prepared.sizes;
+                let kept = shared.publishing.load(Ordering::Acquire).then(|| {
+                    let annotation = Annotation {
+                        frame: prepared.info.id,
+                        mask: prepared.mask.clone(),
+                        footprints: prepared.footprints.clone(),
+                    };
+                    (prepared.sizes, annotation)
+                });
                 let LearnState { memory, learner, learning, .. } = state;
                 let learnt = pool.install(|| learning.learn(*prepared, memory.as_mut(), learner.as_mut()));
-                if learnt.is_ok() && shared.publishing.load(Ordering::Acquire) {
-                    state.last_annotation = Some((id, sizes, mask));
+                if learnt.is_ok() && kept.is_some() {
+                    state.last_annotation = kept;
                 }
                 learnt
             }

@@ -4,7 +4,11 @@ Every camera image (``sensor_msgs/msg/Image``, rgb8 or bgr8) is observed with th
 robot's latest pose (``geometry_msgs/msg/PoseStamped``, the base in the world) at the
 image's stamp; every ``--every``-th prediction is drawn over its image into ``--out``.
 At the end the frames still waiting for their footprints are learnt from, the session
-is saved into ``--out/session`` and a summary is printed as JSON.
+is saved into ``--out/session`` and a summary is printed as JSON. With ``--rerun
+FILE.rrd`` the stream is also logged for rerun's viewer (``pip install rerun-sdk``), on
+the timelines ``frame`` and ``stamp``: the image and its prediction at each frame; the
+annotation, its footprints and the memory's cluster of the new node at the frame they
+belong to, once it is learnt from; and the learner's last loss.
 
     python replay_mcap.py recording.mcap --config configs/imost-embedded.toml \\
         --rig walk.toml --out replay
@@ -50,6 +54,44 @@ def overlay(image: np.ndarray, traversability: np.ndarray) -> Image.Image:
     return Image.fromarray(np.clip(blended, 0, 255).astype(np.uint8))
 
 
+class VisualLog:
+    """The stream as a rerun recording (entities under ``camera/``, ``memory/``, ``learner/``)."""
+
+    def __init__(self, path: pathlib.Path) -> None:
+        import rerun as rr  # noqa: PLC0415 (rerun-sdk is needed only with --rerun)
+
+        self.rr = rr
+        rr.init("imost", spawn=False)
+        rr.save(str(path))
+        self.logged = None
+
+    def frame(self, session, index: int, stamp: float, image: np.ndarray, traversability: np.ndarray) -> None:
+        rr = self.rr
+        rr.set_time("frame", sequence=index)
+        rr.set_time("stamp", duration=stamp)
+        rr.log("camera/image", rr.Image(image))
+        rr.log("camera/traversability", rr.Image(traversability))
+        loss = imost.report(session)["final_loss"]
+        if loss is not None:
+            rr.log("learner/loss", rr.Scalars(loss))
+        self.annotation(session)
+
+    def annotation(self, session) -> None:
+        """The latest annotation, at its own frame, if not logged yet."""
+        latest = session.last_annotation()
+        if latest is None or latest[0] == self.logged:
+            return
+        rr = self.rr
+        frame, mask, footprints = latest
+        rr.set_time("frame", sequence=frame)
+        rr.log("camera/annotation", rr.SegmentationImage(mask))
+        rr.log("camera/footprints", rr.Points2D(footprints, radii=1.0))
+        cluster = next((c["id"] for c in session.clusters() if frame in c["nodes"]), None)
+        if cluster is not None:
+            rr.log("memory/cluster", rr.Scalars(float(cluster)))
+        self.logged = frame
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("recording", type=pathlib.Path)
@@ -59,10 +101,12 @@ def main(argv=None) -> int:
     parser.add_argument("--image-topic", default="/camera/image")
     parser.add_argument("--pose-topic", default="/robot/pose")
     parser.add_argument("--every", type=int, default=10, help="draw every n-th prediction")
+    parser.add_argument("--rerun", type=pathlib.Path, help="also log the stream into this .rrd file")
     args = parser.parse_args(argv)
 
     args.out.mkdir(parents=True, exist_ok=True)
     session = imost.Session(args.config, rig=args.rig)
+    log = VisualLog(args.rerun) if args.rerun else None
     pose = None
     observed = refused = drawn = 0
     seconds = 0.0
@@ -85,12 +129,16 @@ def main(argv=None) -> int:
                 print(f"frame refused: {error}", file=sys.stderr)
                 continue
             seconds += time.perf_counter() - started
+            if log is not None:
+                log.frame(session, observed, stamp_of(message.header), image, traversability)
             if observed % args.every == 0:
                 overlay(image, traversability).save(args.out / f"overlay_{observed:06d}.png")
                 drawn += 1
             observed += 1
     session.flush()
     session.settle()
+    if log is not None:
+        log.annotation(session)
     session.save(args.out / "session")
     summary = {
         "frames_observed": observed,

@@ -47,9 +47,9 @@ class Session:
         after what was handed on is learnt; frames still waiting are not saved."""
     def clusters(self) -> List[Dict[str, object]]:
         """The memory's clusters: ``{"id": int, "nodes": [frame numbers]}``."""
-    def last_annotation(self) -> Optional[Tuple[int, npt.NDArray[np.uint8]]]:
-        """The latest annotation: its frame number and its (H, W) mask (1 traversable,
-        0 not, 2 unknown)."""
+    def last_annotation(self) -> Optional[Tuple[int, npt.NDArray[np.uint8], npt.NDArray[np.float64]]]:
+        """The latest annotation: its frame number, its (H, W) mask (1 traversable, 0 not,
+        2 unknown) and the (N, 2) pixels (x, y) of the footprints it grew from."""
     def counts(self) -> Tuple[int, int]:
         """(frames observed, frames handed on to be learnt from)."""
     def _report(self) -> str: ...

@@ -221,9 +221,18 @@ impl PySession {
     }
 
     /// The latest annotation: (frame number, (H, W) uint8 mask: 1 traversable, 0 not,
-    /// 2 unknown), or None before the first.
-    fn last_annotation<'py>(&self, py: Python<'py>) -> PyResult<Option<(u64, Bound<'py, PyArray2<u8>>)>> {
-        let Some((frame, mask)) = self.lock().last_annotation().map_err(py_error)? else { return Ok(None) };
+    /// 2 unknown, (N, 2) float64 footprint pixels (x, y)), or None before the first.
+    #[allow(clippy::type_complexity)]
+    fn last_annotation<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<Option<(u64, Bound<'py, PyArray2<u8>>, Bound<'py, PyArray2<f64>>)>> {
+        let Some(annotation) = self.lock().last_annotation().map_err(py_error)? else { return Ok(None) };
+        let (frame, mask) = (annotation.frame, annotation.mask);
+        let points: Vec<f64> = annotation.footprints.iter().flat_map(|(x, y)| [*x, *y]).collect();
+        let points = Array2::from_shape_vec((annotation.footprints.len(), 2), points)
+            .map_err(|e| invalid(e.to_string()))?
+            .into_pyarray(py);
         let labels: Vec<u8> = mask
             .labels()
             .iter()
@@ -235,7 +244,7 @@ impl PySession {
             .collect();
         let array =
             Array2::from_shape_vec((mask.height(), mask.width()), labels).map_err(|e| invalid(e.to_string()))?;
-        Ok(Some((frame, array.into_pyarray(py))))
+        Ok(Some((frame, array.into_pyarray(py), points)))
     }
 
     /// The learning side's counters, as JSON (the package decodes it).

@@ -61,7 +61,9 @@ def test_the_example_replays_a_recording_into_overlays_and_a_saved_session(tmp_p
 
     out = tmp_path / "replay"
     example = REPO / "python" / "examples" / "replay_mcap.py"
+    rrd = tmp_path / "replay.rrd"
     command = [sys.executable, str(example), str(recording), "--config", config, "--rig", str(walk), "--out", str(out)]
+    command += ["--rerun", str(rrd)]
     finished = subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
     assert finished.returncode == 0, finished.stderr
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
@@ -71,3 +73,18 @@ def test_the_example_replays_a_recording_into_overlays_and_a_saved_session(tmp_p
     overlays = sorted(out.glob("overlay_*.png"))
     assert len(overlays) == summary["overlays"] == (count + 9) // 10
     assert (out / "session" / "checkpoint" / "state.json").is_file()
+
+    # The visual log, read back with rerun's own reader: every entity, a row per frame.
+    from rerun.chunk import RrdReader  # noqa: PLC0415
+
+    store = RrdReader(rrd).store()
+    entities = set(store.schema().entity_paths())
+    for entity in ("/camera/image", "/camera/traversability", "/camera/annotation", "/camera/footprints",
+                   "/memory/cluster", "/learner/loss"):
+        assert entity in entities, (entity, entities)
+    rows: dict = {}
+    for chunk in store.stream().to_chunks():
+        path = str(chunk.entity_path)
+        rows[path] = rows.get(path, 0) + chunk.num_rows
+    assert rows["/camera/image"] == rows["/camera/traversability"] == count
+    assert 0 < rows["/camera/annotation"] <= count

@@ -45,9 +45,10 @@ def test_a_session_reaches_the_run_s_test_iou(tmp_path: pathlib.Path, walk: path
     assert abs(ours - report["overall"]["iou"]) < 0.01, (ours, report["overall"]["iou"])
     clusters = session.clusters()
     assert sum(len(c["nodes"]) for c in clusters) == report["memory"]["nodes"]
-    frame, annotation = session.last_annotation()
+    frame, annotation, footprints = session.last_annotation()
     assert frame == observed - 1 and annotation.shape == tests[0][0].shape[:2]
     assert set(np.unique(annotation)) <= {0, 1, 2}
+    assert footprints.ndim == 2 and footprints.shape[1] == 2
 
     # Saved and resumed: the same predictions.
     session.save(tmp_path / "saved")

@@ -71,9 +71,11 @@ fn a_live_session_learns_and_scores_what_the_walk_runner_does_refuses_bad_frames
     assert_eq!(live.frames_without_supervision, batch.frames_without_supervision);
     assert_eq!(live.final_loss, batch.final_loss, "the same steps on the same nodes, bit for bit");
     assert_eq!((live.supervised_early, live.supervision_dropped), (0, 0));
-    let (id, annotation) = session.last_annotation().unwrap().expect("an annotation was made");
-    assert_eq!(id, train.len() as u64 - 1);
-    assert_eq!((annotation.width() as u32, annotation.height() as u32), (width, height));
+    let annotation = session.last_annotation().unwrap().expect("an annotation was made");
+    assert_eq!(annotation.frame, train.len() as u64 - 1);
+    assert_eq!((annotation.mask.width() as u32, annotation.mask.height() as u32), (width, height));
+    let inside = |(x, y): &(f64, f64)| (0.0..f64::from(width)).contains(x) && (0.0..f64::from(height)).contains(y);
+    assert!(annotation.footprints.iter().all(inside), "{:?}", annotation.footprints);
     let clusters = session.clusters();
     assert_eq!(clusters.iter().map(|c| c.nodes.len()).sum::<usize>(), report.memory.nodes);
 

@@ -184,10 +184,11 @@ fn a_memory_crate_and_one_manifest_line_make_a_listed_conforming_plugin() {
     std::fs::write(&manifest, edited).unwrap();
 
     let target = seeded_target(scratch.path());
-    let features: Vec<&str> =
+    let features: Vec<String> =
         [("burn", cfg!(feature = "burn")), ("tch", cfg!(feature = "tch")), ("ort", cfg!(feature = "ort"))]
             .into_iter()
-            .filter_map(|(name, on)| on.then_some(name))
+            .filter(|(_, on)| *on)
+            .map(|(name, _)| format!("imost/{name}"))
             .collect();
     let cargo = |args: &[&str]| {
         let mut command = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));

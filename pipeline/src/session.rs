@@ -318,7 +318,12 @@ impl Learning {
         if let Some((path, events)) = &mut self.events {
             events.flush().map_err(|e| Error::io(&*path, e))?;
         }
-        Ok(StreamReport {
+        Ok(self.report(train_frames, seconds))
+    }
+
+    /// The counters as a report, after `train_frames` frames in `seconds`.
+    fn report(&self, train_frames: usize, seconds: f64) -> StreamReport {
+        StreamReport {
             train_frames,
             frames_without_supervision: self.without_supervision,
             nodes_offered: self.offered,
@@ -326,10 +331,10 @@ impl Learning {
             final_loss: self.final_loss,
             seconds,
             frames_per_second: if seconds > 0.0 { train_frames as f64 / seconds } else { 0.0 },
-            stage_seconds: self.stage_seconds,
+            stage_seconds: self.stage_seconds.clone(),
             supervised_early: self.supervised_early,
             supervision_dropped: self.supervision_dropped,
-        })
+        }
     }
 }
 
@@ -633,19 +638,7 @@ impl Session {
     pub fn report(&self) -> Result<StreamReport> {
         let guard = self.shared.lock();
         let state = guard.as_ref().ok_or_else(stopped)?;
-        let l = &state.learning;
-        Ok(StreamReport {
-            train_frames: state.learned as usize,
-            frames_without_supervision: l.without_supervision,
-            nodes_offered: l.offered,
-            learner_steps: l.steps,
-            final_loss: l.final_loss,
-            seconds: 0.0,
-            frames_per_second: 0.0,
-            stage_seconds: l.stage_seconds.clone(),
-            supervised_early: l.supervised_early,
-            supervision_dropped: l.supervision_dropped,
-        })
+        Ok(state.learning.report(state.learned as usize, 0.0))
     }
 
     /// Saves the learnt state into `dir/checkpoint/` (memory, learner with its optimiser,

@@ -9,6 +9,9 @@
 pub use imost_ablation as ablation;
 pub use imost_pipeline as pipeline;
 pub use imost_pipeline::{checkpoint, decision, overlay, report};
+/// The visual log as a rerun recording (feature `rerun`).
+#[cfg(feature = "rerun")]
+pub use imost_rerun as rerun;
 
 pub use imost_annotators as annotators;
 pub use imost_core as core;

@@ -46,6 +46,12 @@ enum Command {
         /// <out>/look-at/ with the traversability and the confidence.
         #[arg(long, value_name = "IMAGES", num_args = 1..)]
         look_at: Vec<PathBuf>,
+        /// Write the visual log into this rerun recording (`rerun FILE.rrd` to watch): each
+        /// train frame's image, prediction, annotation, footprints, memory cluster and
+        /// losses, and the test frames' predictions after each stage. Needs imost built
+        /// with the `rerun` feature.
+        #[arg(long, value_name = "FILE.rrd")]
+        rerun: Option<PathBuf>,
     },
     /// Predict images with a trained run's weights, learning nothing: per-pixel
     /// traversability at each image's resolution, drawn into --out, each stage timed.
@@ -241,9 +247,15 @@ fn keep_candle_elementwise_ops_on_one_thread() {
     }
 }
 
+/// The rerun recording `--rerun` writes into (created once the walk is known to run).
+#[cfg(feature = "rerun")]
+fn visual_log(path: &Path) -> anyhow::Result<imost::pipeline::SharedLog> {
+    Ok(std::sync::Arc::new(std::sync::Mutex::new(imost::rerun::RerunLog::create(path)?)))
+}
+
 fn dispatch(command: Command) -> anyhow::Result<()> {
     match command {
-        Command::Run { config, walk, out, quiet, checkpoint_every, resume, annotations_every, look_at } => {
+        Command::Run { config, walk, out, quiet, checkpoint_every, resume, annotations_every, look_at, rerun } => {
             let text = std::fs::read_to_string(&config).with_context(|| format!("cannot read {}", config.display()))?;
             let parsed = PipelineConfig::from_toml(&text, &config.display().to_string())?;
             if checkpoint_every == Some(0) {
@@ -252,8 +264,16 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
             if annotations_every == Some(0) {
                 anyhow::bail!("--annotations-every must be at least 1");
             }
-            let options = RunOptions { out: out.clone(), quiet, checkpoint_every, resume, annotations_every, look_at };
-            run_and_print(&parsed, &text, &walk, &options)
+            #[cfg(not(feature = "rerun"))]
+            if let Some(path) = &rerun {
+                anyhow::bail!(
+                    "--rerun {}: this imost was built without the visual log; build it with `--features rerun`",
+                    path.display()
+                );
+            }
+            let options =
+                RunOptions { out: out.clone(), quiet, checkpoint_every, resume, annotations_every, look_at, log: None };
+            run_and_print(&parsed, &text, &walk, &options, rerun.as_deref())
         }
         Command::Predict { config, weights, images, out } => predict_and_print(&config, &weights, &images, &out),
         Command::Ablate {
@@ -464,7 +484,7 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
             }
             imost::sim::builtin_walk("five-scenes")?.scaled(320, 240, frames_scale).render(&walk_dir, None)?;
             let options = RunOptions { quiet, ..RunOptions::quiet(out.join("run")) };
-            run_and_print(&parsed, &text, &walk_dir, &options)
+            run_and_print(&parsed, &text, &walk_dir, &options, None)
         }
     }
 }
@@ -539,10 +559,21 @@ fn check_scale(frames_scale: f64) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn run_and_print(config: &PipelineConfig, text: &str, walk: &Path, options: &RunOptions) -> anyhow::Result<()> {
+/// Runs `config` on `walk` and prints the summary; with `rerun`, into that recording too.
+fn run_and_print(
+    config: &PipelineConfig,
+    text: &str,
+    walk: &Path,
+    options: &RunOptions,
+    rerun: Option<&Path>,
+) -> anyhow::Result<()> {
     let walk = Walk::open(walk)?;
     // Before the config copy: a walk that cannot run leaves nothing behind.
     imost::pipeline::check_runnable(config, &walk)?;
+    #[cfg(feature = "rerun")]
+    let options = &RunOptions { log: rerun.map(visual_log).transpose()?, ..options.clone() };
+    #[cfg(not(feature = "rerun"))]
+    let _ = rerun;
     write_config_copy(&options.out, text)?;
     let report = run(config, &walk, options)?;
     print!("{}", report.summary());

@@ -30,7 +30,7 @@ use imost_core::node::{NodeStats, PixelSamples};
 use imost_core::walk::WalkMeta;
 use imost_core::{
     Annotator, Error, FeatureExtractor, FeatureMap, ImageNode, Label, Learner, Mask, Memory, NamedTensor, Pose,
-    Refiner, Result, RgbImage,
+    Refiner, Result, RgbImage, ScoreMap,
 };
 
 use crate::checkpoint::{self, StreamState};
@@ -40,6 +40,7 @@ use crate::predict::{Prediction, StageSeconds as PredictSeconds};
 use crate::report::{AnnotationCounts, StageSeconds, StreamReport};
 use crate::resolution::Sizes;
 use crate::stream::{Gate, Predictor, calibrate, decide, maps_of};
+use crate::visual_log::{FrameLoss, LearntFrame, SharedLog, with_log};
 
 /// What a frame is, for its node: its id and scene, its pose and the path length the
 /// robot had walked when it was taken.
@@ -49,6 +50,7 @@ pub(crate) struct FrameInfo {
     pub(crate) scene: String,
     pub(crate) world_from_base: Pose,
     pub(crate) travel_m: f64,
+    pub(crate) stamp_s: f64,
 }
 
 /// One frame given to the session by the walk runner: the image at its input size, its
@@ -104,6 +106,8 @@ pub(crate) struct PreparedFrame {
     scored: Option<(Mask, Mask)>,
     /// The projected footprints (the prompts' points), at the working size.
     footprints: Vec<(f64, f64)>,
+    /// The image at the working size, kept only for a visual log.
+    image: Option<RgbImage>,
     extract_seconds: f64,
     annotate_seconds: f64,
 }
@@ -146,6 +150,8 @@ pub(crate) struct Learning {
     supervised_early: usize,
     /// Frames whose supervision was dropped because the learner was behind.
     supervision_dropped: usize,
+    /// The losses of the last frame's learner steps.
+    frame_losses: Vec<(f32, Vec<(&'static str, f32)>)>,
 }
 
 impl Learning {
@@ -183,13 +189,15 @@ impl Learning {
             stage_seconds: StageSeconds::default(),
             supervised_early: 0,
             supervision_dropped: 0,
+            frame_losses: Vec::new(),
         })
     }
 
     /// One train frame: its image node N(F, M, V) into the memory (Sec. III-C), then K
     /// learner steps on batches the memory samples, with per-node losses fed back.
-    fn learn(&mut self, prepared: PreparedFrame, memory: &mut dyn Memory, learner: &mut dyn Learner) -> Result<()> {
+    fn learn(&mut self, prepared: &PreparedFrame, memory: &mut dyn Memory, learner: &mut dyn Learner) -> Result<()> {
         let started = Instant::now();
+        self.frame_losses.clear();
         self.stage_seconds.extract += prepared.extract_seconds;
         self.stage_seconds.annotate += prepared.annotate_seconds;
         let PreparedFrame { info, features, mask, scored, .. } = prepared;
@@ -216,13 +224,12 @@ impl Learning {
         }
         let node = ImageNode {
             id: info.id,
-            scene: info.scene,
+            scene: info.scene.clone(),
             world_from_base: info.world_from_base,
             travel_m: info.travel_m,
-            stats: NodeStats::of_traversable(&features, &mask)?,
-            samples: PixelSamples::draw(&features, &mask, self.online.pixels_per_node, &mut self.node_rng)?,
+            stats: NodeStats::of_traversable(features, mask)?,
+            samples: PixelSamples::draw(features, mask, self.online.pixels_per_node, &mut self.node_rng)?,
         };
-        drop(features);
         self.offered += 1;
         for event in memory.insert(node) {
             if let Some((path, events)) = &mut self.events {
@@ -253,9 +260,27 @@ impl Learning {
             };
             memory.report_losses(&report.node_losses);
             self.final_loss = Some(report.loss);
+            self.frame_losses.push((report.loss, report.terms));
             self.steps += 1;
         }
         Ok(())
+    }
+
+    /// The last frame's learner steps, their losses averaged over them.
+    fn frame_loss(&self) -> Option<FrameLoss> {
+        let (_, names) = self.frame_losses.first()?;
+        let steps = self.frame_losses.len();
+        let mean = |values: &mut dyn Iterator<Item = f32>| values.sum::<f32>() / steps as f32;
+        let total = mean(&mut self.frame_losses.iter().map(|(loss, _)| *loss));
+        let terms = names
+            .iter()
+            .map(|(name, _)| {
+                let mut values =
+                    self.frame_losses.iter().flat_map(|(_, terms)| terms.iter().filter(|(n, _)| n == name));
+                (*name, mean(&mut values.by_ref().map(|(_, v)| *v)))
+            })
+            .collect();
+        Some(FrameLoss { steps, total, terms })
     }
 
     /// The state a checkpoint saves, after `position` train frames; flushes the events.
@@ -383,6 +408,8 @@ pub struct SessionOptions {
     pub events: Option<PathBuf>,
     /// Draw every `n`-th train frame's annotation into this folder.
     pub annotations: Option<(PathBuf, usize)>,
+    /// Hand every frame learnt from to this visual log ([`crate::visual_log`]).
+    pub log: Option<SharedLog>,
 }
 
 /// The restored position of a session: the frames already learnt from, the last pose
@@ -489,6 +516,7 @@ impl Session {
             extractor: Arc::clone(&extractor),
             annotator: Arc::clone(&annotator),
             annotations: options.annotations.clone(),
+            keep_images: options.log.is_some(),
             next: position.learned,
         };
         let spawn_error = |e| Error::InvalidInput(format!("cannot start a session thread: {e}"));
@@ -499,6 +527,8 @@ impl Session {
         let learning = {
             let shared = Arc::clone(&shared);
             let config = Arc::clone(&config);
+            let logging =
+                options.log.map(|log| Logging { log, extractor: Arc::clone(&extractor), refiner: refiner.clone() });
             // The learner's small matrices gain nothing from threads, and in the shared
             // rayon pool its GEMMs would queue behind the extractor's jobs: it gets a pool
             // of its own.
@@ -509,7 +539,7 @@ impl Session {
                 .map_err(|e| Error::InvalidInput(format!("cannot start the learner's thread: {e}")))?;
             std::thread::Builder::new()
                 .name("imost-learn".to_owned())
-                .spawn(move || learn_in_order(&config, &shared, &pool, &to_learn, position.learned))
+                .spawn(move || learn_in_order(&config, &shared, &pool, &to_learn, position.learned, logging.as_ref()))
                 .map_err(spawn_error)?
         };
         Ok(Self {
@@ -545,8 +575,8 @@ impl Session {
         let extract = started.elapsed().as_secs_f64();
         let prediction = self.predict_features(&working, &features, &sizes, extract, started)?;
         let id = self.next;
-        let info =
-            FrameInfo { id, scene: "live".to_owned(), world_from_base, travel_m: self.travel_after(&world_from_base) };
+        let travel_m = self.travel_after(&world_from_base);
+        let info = FrameInfo { id, scene: "live".to_owned(), world_from_base, travel_m, stamp_s };
         let work =
             Work { info, sizes, image: working, features: Some(features), truth: None, extract_seconds: extract };
         self.enqueue(world_from_base, stamp_s, Some(work))?;
@@ -576,7 +606,7 @@ impl Session {
             let sizes = Sizes::of(&self.config.resolution, image.width(), image.height());
             let working = sizes.image(&image).into_owned();
             Work {
-                info: FrameInfo { id, scene, world_from_base, travel_m },
+                info: FrameInfo { id, scene, world_from_base, travel_m, stamp_s },
                 sizes,
                 image: working,
                 features: None,
@@ -921,6 +951,8 @@ struct Annotating {
     extractor: Arc<dyn FeatureExtractor>,
     annotator: Arc<dyn Annotator>,
     annotations: Option<(PathBuf, usize)>,
+    /// Whether the working image goes on to the learning thread (for a visual log).
+    keep_images: bool,
     /// Sequence number of the next frame.
     next: u64,
 }
@@ -973,9 +1005,59 @@ impl Annotating {
             mask,
             scored,
             footprints: prompts.points.iter().map(|p| (p.x, p.y)).collect(),
+            image: self.keep_images.then_some(image),
             extract_seconds,
             annotate_seconds: started.elapsed().as_secs_f64(),
         })
+    }
+}
+
+/// What the learning thread needs to hand its frames to a visual log.
+struct Logging {
+    log: SharedLog,
+    extractor: Arc<dyn FeatureExtractor>,
+    refiner: Option<Arc<dyn Refiner>>,
+}
+
+impl Logging {
+    /// What the run would report for `prepared` with `state`'s learner and memory now.
+    fn predict(&self, config: &PipelineConfig, state: &LearnState, prepared: &PreparedFrame) -> Result<ScoreMap> {
+        let (gate, decision) = gate_and_decision(config, state)?;
+        let image =
+            prepared.image.as_ref().ok_or_else(|| Error::InvalidInput("a logged frame lost its image".into()))?;
+        let guide = self.refiner.as_ref().map(|r| r.guide(image, &prepared.features)).transpose()?;
+        let predictor = Predictor {
+            extractor: &*self.extractor,
+            learner: state.learner.as_ref(),
+            refiner: self.refiner.as_deref(),
+            gate,
+            decision: decision.as_ref(),
+            resolution: config.resolution,
+        };
+        let maps = maps_of(predictor, &prepared.features, guide.as_ref(), gate)?;
+        Ok(maps.reported(config.confidence.gate).clone())
+    }
+
+    /// Hands `prepared`, just learnt from as frame `sequence`, to the log.
+    fn log(&self, sequence: u64, prepared: &PreparedFrame, prediction: &ScoreMap, state: &LearnState) -> Result<()> {
+        let id = prepared.info.id;
+        let image =
+            prepared.image.as_ref().ok_or_else(|| Error::InvalidInput("a logged frame lost its image".into()))?;
+        let cluster = state.memory.clusters().into_iter().find(|c| c.nodes.contains(&id)).map(|c| c.id);
+        let frame = LearntFrame {
+            sequence,
+            id,
+            scene: &prepared.info.scene,
+            stamp_s: prepared.info.stamp_s,
+            image,
+            prediction,
+            annotation: &prepared.mask,
+            footprints: &prepared.footprints,
+            cluster,
+            memory_nodes: state.memory.len(),
+            loss: state.learning.frame_loss(),
+        };
+        with_log(&self.log, |log| log.learnt(&frame))
     }
 }
 
@@ -986,6 +1068,7 @@ fn learn_in_order(
     pool: &rayon::ThreadPool,
     from: &mpsc::Receiver<ToLearn>,
     mut sequence: u64,
+    logging: Option<&Logging>,
 ) {
     for message in from {
         let mut guard = shared.lock();
@@ -996,22 +1079,7 @@ fn learn_in_order(
         let outcome = match message {
             ToLearn::Skip => Ok(()),
             ToLearn::Failed(e) => Err(e),
-            ToLearn::Learn(prepared) => {
-                let kept = shared.publishing.load(Ordering::Acquire).then(|| {
-                    let annotation = Annotation {
-                        frame: prepared.info.id,
-                        mask: prepared.mask.clone(),
-                        footprints: prepared.footprints.clone(),
-                    };
-                    (prepared.sizes, annotation)
-                });
-                let LearnState { memory, learner, learning, .. } = state;
-                let learnt = pool.install(|| learning.learn(*prepared, memory.as_mut(), learner.as_mut()));
-                if learnt.is_ok() && kept.is_some() {
-                    state.last_annotation = kept;
-                }
-                learnt
-            }
+            ToLearn::Learn(prepared) => pool.install(|| learn_one(config, state, *prepared, sequence, logging, shared)),
         };
         if let Err(e) = outcome {
             state.failure = Some(e.to_string());
@@ -1037,16 +1105,51 @@ fn learn_in_order(
     }
 }
 
+/// Learns from one frame, keeping its annotation for the caller once the session
+/// predicts, and hands it to the log if there is one (predicted before it is learnt from).
+fn learn_one(
+    config: &PipelineConfig,
+    state: &mut LearnState,
+    prepared: PreparedFrame,
+    sequence: u64,
+    logging: Option<&Logging>,
+    shared: &Shared,
+) -> Result<()> {
+    let kept = shared.publishing.load(Ordering::Acquire).then(|| {
+        let annotation = Annotation {
+            frame: prepared.info.id,
+            mask: prepared.mask.clone(),
+            footprints: prepared.footprints.clone(),
+        };
+        (prepared.sizes, annotation)
+    });
+    let logged = logging.map(|logging| Ok::<_, Error>((logging, logging.predict(config, state, &prepared)?)));
+    let logged = logged.transpose()?;
+    let LearnState { memory, learner, learning, .. } = state;
+    learning.learn(&prepared, memory.as_mut(), learner.as_mut())?;
+    if kept.is_some() {
+        state.last_annotation = kept;
+    }
+    if let Some((logging, prediction)) = logged {
+        logging.log(sequence, &prepared, &prediction, state)?;
+    }
+    Ok(())
+}
+
+/// The calibration's gate and the decision threshold of `state`'s memory and learner now
+/// (none while the memory is empty).
+fn gate_and_decision(config: &PipelineConfig, state: &LearnState) -> Result<(Option<Gate>, Option<SceneDecision>)> {
+    let (memory, learner) = (state.memory.as_ref(), state.learner.as_ref());
+    if memory.is_empty() {
+        return Ok((None, None));
+    }
+    let calibration = if config.confidence.gate { calibrate(config, memory, learner)? } else { None };
+    let decision = decide(config, memory, learner, calibration)?;
+    Ok((calibration.map(|c| Gate::of(c, config)), decision))
+}
+
 /// The snapshot the caller predicts with after `state`'s latest frame.
 fn publish(config: &PipelineConfig, state: &LearnState) -> Result<Snapshot> {
-    let (memory, learner) = (state.memory.as_ref(), state.learner.as_ref());
-    let calibration =
-        if config.confidence.gate && !memory.is_empty() { calibrate(config, memory, learner)? } else { None };
-    let decision = if memory.is_empty() { None } else { decide(config, memory, learner, calibration)? };
-    Ok(Snapshot {
-        learned: state.learned,
-        weights: learner.export_weights()?,
-        gate: calibration.map(|c| Gate::of(c, config)),
-        decision,
-    })
+    let (gate, decision) = gate_and_decision(config, state)?;
+    Ok(Snapshot { learned: state.learned, weights: state.learner.export_weights()?, gate, decision })
 }

@@ -35,6 +35,7 @@ use crate::report::{
 };
 use crate::resolution::Sizes;
 use crate::session::{Incoming, Learning, Position, Session, SessionOptions};
+use crate::visual_log::{SharedLog, TestPrediction, with_log};
 
 /// How a run reports progress and where it writes.
 #[derive(Debug, Clone)]
@@ -52,6 +53,9 @@ pub struct RunOptions {
     /// Unlabelled images to predict after training, drawn into `out/look-at/` with both
     /// maps (`--look-at`): a person's check of the run on real pictures.
     pub look_at: Vec<PathBuf>,
+    /// Hand every train frame learnt from, and the test frames' predictions after each
+    /// stage, to this visual log (`--rerun`).
+    pub log: Option<SharedLog>,
 }
 
 impl RunOptions {
@@ -65,6 +69,7 @@ impl RunOptions {
             resume: false,
             annotations_every: None,
             look_at: Vec::new(),
+            log: None,
         }
     }
 }
@@ -82,8 +87,9 @@ pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result
     let calibration = calibrate(config, components.memory.as_ref(), components.learner.as_ref())?;
     let decision = decide(config, components.memory.as_ref(), components.learner.as_ref(), calibration)?;
     let decision = decision.as_ref();
+    let last = walk.train_frames().enumerate().last();
     let (overall, per_scene, confidence) =
-        evaluate(config, walk, &components, calibration, decision, &test_set, options)?;
+        evaluate(config, walk, &components, calibration, decision, &test_set, options, last)?;
     let unknown = probe(config, walk, &components, calibration, decision, options)?;
     let look_at = look_at(config, &pictures, &components, calibration, decision, options)?;
     let self_check = if self_checking(config, &test_set) {
@@ -127,6 +133,9 @@ pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result
         look_at,
     };
     report.write_json(&options.out.join("metrics.json"))?;
+    if let Some(log) = &options.log {
+        with_log(log, |log| log.finish())?;
+    }
     // The run is complete: its checkpoint would only redo the end of it.
     let checkpoint = checkpoint::folder(&options.out);
     if options.checkpoint_every.is_some() && checkpoint.exists() {
@@ -434,12 +443,19 @@ impl<'w> TestSet<'w> {
         })
     }
 
-    /// One accumulator per scene (column) of the current learner's predictions.
-    fn score(&self, walk: &Walk, predictor: Predictor) -> Result<Vec<MetricsAccumulator>> {
+    /// One accumulator per scene (column) of the current learner's predictions, each
+    /// prediction handed to `each` too.
+    fn score(
+        &self,
+        walk: &Walk,
+        predictor: Predictor,
+        mut each: impl FnMut(&TestFrame, &ScoreMap) -> Result<()>,
+    ) -> Result<Vec<MetricsAccumulator>> {
         let mut columns = vec![MetricsAccumulator::new(); self.scenes.len()];
         for test in &self.frames {
             let prediction = self.predict(walk, predictor, test)?;
             columns[test.column].push(prediction.values(), test.truth.labels())?;
+            each(test, &prediction)?;
         }
         Ok(columns)
     }
@@ -561,7 +577,7 @@ fn stream(
         _ => None,
     };
     let position = Position { learned: start as u64, last_pose: start.checked_sub(1).map(|i| poses[i]), travel_m };
-    let session_options = SessionOptions { events: None, annotations };
+    let session_options = SessionOptions { events: None, annotations, log: options.log.clone() };
     let mut session = Session::start(config, walk.meta.clone(), components, learning, position, session_options, true)?;
     // A stage is a contiguous run of one scene's train frames: a scene the walk comes
     // back to gets a stage at each visit, so what is forgotten between them is measured.
@@ -618,9 +634,12 @@ fn stream(
                         decision: decision.as_ref(),
                         resolution: config.resolution,
                     };
-                    Ok::<_, Error>(
-                        test_set.score(walk, predictor)?.iter().map(MetricsAccumulator::finish).collect::<Vec<_>>(),
-                    )
+                    let log_each = |test: &TestFrame, prediction: &ScoreMap| match &options.log {
+                        Some(log) => log_test_prediction(log, walk, test, prediction, (at, train[at])),
+                        None => Ok(()),
+                    };
+                    let columns = test_set.score(walk, predictor, log_each)?;
+                    Ok::<_, Error>(columns.iter().map(MetricsAccumulator::finish).collect::<Vec<_>>())
                 })??;
                 stages.push(train[at].scene.clone());
                 stage_ends.push(at + 1);
@@ -673,11 +692,36 @@ fn stream(
     Ok((outcome, components))
 }
 
+/// Hands `test`'s `prediction`, made once the train frame `after` (its place in the
+/// stream and the frame) was learnt, to `log`.
+fn log_test_prediction(
+    log: &SharedLog,
+    walk: &Walk,
+    test: &TestFrame,
+    prediction: &ScoreMap,
+    (at, after): (usize, &Frame),
+) -> Result<()> {
+    let image = walk.load_image(test.frame)?;
+    let logged = TestPrediction {
+        after: at as u64,
+        after_stamp_s: after.timestamp_s,
+        stage: &after.scene,
+        id: test.frame.index,
+        scene: &test.frame.scene,
+        image: &image,
+        truth: &test.truth,
+        prediction,
+    };
+    with_log(log, |log| log.test_prediction(&logged))
+}
+
 type Evaluation = (BinaryMetrics, Vec<SceneMetrics>, Option<ConfidenceReport>);
 
 /// The final evaluation: overall, per scene, the confidence map's report and the
 /// overlays. With a calibration both maps are scored, the plain and the gated one; the
-/// run reports the one `confidence.gate` names.
+/// run reports the one `confidence.gate` names. A visual log is given each reported
+/// map, after `last`, the stream's last train frame.
+#[allow(clippy::too_many_arguments)]
 fn evaluate(
     config: &PipelineConfig,
     walk: &Walk,
@@ -686,6 +730,7 @@ fn evaluate(
     decision: Option<&SceneDecision>,
     test_set: &TestSet,
     options: &RunOptions,
+    last: Option<(usize, &Frame)>,
 ) -> Result<Evaluation> {
     let overlays = options.out.join("overlays");
     if config.eval.overlays_per_scene > 0 && !test_set.frames.is_empty() {
@@ -718,6 +763,9 @@ fn evaluate(
             }
         }
         let reported = maps.reported(gating);
+        if let (Some(log), Some(last)) = (&options.log, last) {
+            log_test_prediction(log, walk, test, reported, last)?;
+        }
         let (count, acc) = &mut columns[test.column];
         acc.push(reported.values(), labels)?;
         if *count < config.eval.overlays_per_scene {

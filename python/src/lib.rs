@@ -149,7 +149,7 @@ impl PySession {
         let config = read_config(config)?;
         let meta = read_rig(&rig)?;
         let session = py
-            .detach(|| Session::new(&config, meta, SessionOptions { events, annotations: None }))
+            .detach(|| Session::new(&config, meta, SessionOptions { events, annotations: None, log: None }))
             .map_err(py_error)?;
         Ok(Self { inner: Mutex::new(session) })
     }

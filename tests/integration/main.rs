@@ -17,3 +17,4 @@ mod predict;
 mod resolution;
 mod session;
 mod slurm;
+mod visual_log;

@@ -67,6 +67,20 @@ pub enum Downscale {
     Nearest,
 }
 
+/// Which image the features are extracted from when the working size is not the input's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ExtractAt {
+    /// The working image, like every other component.
+    #[default]
+    Working,
+    /// The input image, each feature channel then area-pooled to the working size: a
+    /// texture finer than a working pixel still shows in the features (its filters'
+    /// energies are averaged, not the pixels they respond to), at the input's extraction
+    /// cost.
+    Input,
+}
+
 /// The `[resolution]` table of a variant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -78,11 +92,13 @@ pub struct ResolutionConfig {
     pub working_width: WorkingWidth,
     /// Default `area`.
     pub downscale: Downscale,
+    /// Default `working`.
+    pub extract_at: ExtractAt,
 }
 
 impl Default for ResolutionConfig {
     fn default() -> Self {
-        Self { working_width: WorkingWidth::Input, downscale: Downscale::Area }
+        Self { working_width: WorkingWidth::Input, downscale: Downscale::Area, extract_at: ExtractAt::Working }
     }
 }
 

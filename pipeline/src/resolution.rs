@@ -5,9 +5,9 @@ use std::borrow::Cow;
 
 use image::imageops::FilterType;
 use imost_core::geometry::PinholeCamera;
-use imost_core::resolution::{Downscale, ResolutionConfig};
-use imost_core::{Mask, Result, RgbImage, ScoreMap};
-use imost_imaging::resize::{area_image, resize_plane};
+use imost_core::resolution::{Downscale, ExtractAt, ResolutionConfig};
+use imost_core::{FeatureExtractor, FeatureMap, Mask, Result, RgbImage, ScoreMap};
+use imost_imaging::resize::{area_image, area_plane, resize_plane};
 
 /// The input's size and the size the components work at, (width, height) each.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -15,11 +15,17 @@ pub(crate) struct Sizes {
     pub(crate) input: (u32, u32),
     pub(crate) working: (u32, u32),
     downscale: Downscale,
+    extract_at: ExtractAt,
 }
 
 impl Sizes {
     pub(crate) fn of(config: &ResolutionConfig, width: u32, height: u32) -> Self {
-        Self { input: (width, height), working: config.working_size(width, height), downscale: config.downscale }
+        Self {
+            input: (width, height),
+            working: config.working_size(width, height),
+            downscale: config.downscale,
+            extract_at: config.extract_at,
+        }
     }
 
     /// The sizes of an image of a mask's size.
@@ -42,6 +48,33 @@ impl Sizes {
             Downscale::Triangle => image::imageops::resize(image, width, height, FilterType::Triangle),
             Downscale::Nearest => image::imageops::resize(image, width, height, FilterType::Nearest),
         })
+    }
+
+    /// Whether the features come from the input image (`extract_at = "input"` on an
+    /// image worked smaller), not from the working one.
+    pub(crate) fn extracts_from_input(&self) -> bool {
+        self.resampled() && self.extract_at == ExtractAt::Input
+    }
+
+    /// The features at the working size of the frame whose input image is `input` and
+    /// working image `working`: extracted from `working`, or from `input` and each
+    /// channel area-pooled to the working size ([`ExtractAt::Input`]).
+    pub(crate) fn features(
+        &self,
+        extractor: &dyn FeatureExtractor,
+        input: &RgbImage,
+        working: &RgbImage,
+    ) -> Result<FeatureMap> {
+        if !self.extracts_from_input() {
+            return extractor.extract(working);
+        }
+        let full = extractor.extract(input)?;
+        let (width, height) = (self.working.0 as usize, self.working.1 as usize);
+        let mut pooled = Vec::with_capacity(full.channels() * width * height);
+        for channel in 0..full.channels() {
+            pooled.extend(area_plane(full.channel(channel), full.width(), full.height(), width, height));
+        }
+        FeatureMap::new(full.channels(), height, width, pooled)
     }
 
     /// The camera that took the working image.
@@ -105,6 +138,47 @@ mod tests {
         assert_eq!(sizes.map_to_input(map.clone()).unwrap().values(), map.values());
     }
 
+    /// One feature: how far each pixel's red differs from its right neighbour's, a
+    /// texture filter at the finest scale.
+    struct Edges;
+
+    impl FeatureExtractor for Edges {
+        fn channels(&self) -> usize {
+            1
+        }
+
+        fn extract(&self, image: &RgbImage) -> Result<FeatureMap> {
+            let (w, h) = (image.width(), image.height());
+            let red = |x: u32, y: u32| f32::from(image.get_pixel(x.min(w - 1), y).0[0]);
+            let data = (0..h).flat_map(|y| (0..w).map(move |x| (red(x + 1, y) - red(x, y)).abs())).collect();
+            FeatureMap::new(1, h as usize, w as usize, data)
+        }
+    }
+
+    #[test]
+    fn features_from_the_input_keep_a_texture_finer_than_a_working_pixel_and_come_at_the_working_size() {
+        // Stripes one pixel wide: the area downscale to half the width is uniform grey.
+        let image = RgbImage::from_fn(8, 4, |x, _| image::Rgb([if x % 2 == 0 { 0 } else { 200 }, 0, 0]));
+        let working = ResolutionConfig { working_width: WorkingWidth::Pixels(4), ..Default::default() };
+        let sizes = Sizes::of(&working, 8, 4);
+        let small = sizes.image(&image);
+        let from_working = sizes.features(&Edges, &image, &small).unwrap();
+        assert!(from_working.data().iter().all(|&v| v == 0.0), "{:?}", from_working.data());
+
+        let input = ResolutionConfig { extract_at: ExtractAt::Input, ..working };
+        let sizes = Sizes::of(&input, 8, 4);
+        assert!(sizes.extracts_from_input());
+        let from_input = sizes.features(&Edges, &image, &small).unwrap();
+        assert_eq!((from_input.width(), from_input.height(), from_input.channels()), (4, 2, 1));
+        // Each working pixel the mean of the 2×2 input responses it covers: 200 and 200,
+        // except the last column, whose right edge has no neighbour (200 and 0).
+        assert_eq!(from_input.data(), [200.0, 200.0, 200.0, 100.0, 200.0, 200.0, 200.0, 100.0]);
+
+        // An image no wider than the working width is extracted once, as it is.
+        let sizes = Sizes::of(&input, 4, 2);
+        assert!(!sizes.extracts_from_input());
+    }
+
     #[test]
     fn the_default_works_every_image_at_its_own_size() {
         let sizes = Sizes::of(&ResolutionConfig::default(), 1280, 960);
@@ -115,7 +189,7 @@ mod tests {
     #[test]
     fn halving_and_doubling_keep_what_each_pixel_covers() {
         let config = ResolutionConfig { working_width: WorkingWidth::Pixels(2), ..Default::default() };
-        let sizes = Sizes { input: (4, 2), working: config.working_size(4, 2), downscale: Downscale::Area };
+        let sizes = Sizes::of(&config, 4, 2);
         assert_eq!(sizes.working, (2, 1));
         use Label::{NotTraversable as N, Traversable as T};
         let mask = Mask::new(4, 2, vec![T, T, N, N, T, T, N, N]).unwrap();

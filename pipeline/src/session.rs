@@ -571,7 +571,7 @@ impl Session {
         let started = Instant::now();
         let sizes = Sizes::of(&self.config.resolution, image.width(), image.height());
         let working = sizes.image(image).into_owned();
-        let features = self.extractor.extract(&working)?;
+        let features = sizes.features(&*self.extractor, image, &working)?;
         let extract = started.elapsed().as_secs_f64();
         let prediction = self.predict_features(&working, &features, &sizes, extract, started)?;
         let id = self.next;
@@ -590,7 +590,7 @@ impl Session {
         let started = Instant::now();
         let sizes = Sizes::of(&self.config.resolution, image.width(), image.height());
         let working = sizes.image(image);
-        let features = self.extractor.extract(&working)?;
+        let features = sizes.features(&*self.extractor, image, &working)?;
         let extract = started.elapsed().as_secs_f64();
         self.predict_features(&working, &features, &sizes, extract, started)
     }
@@ -601,19 +601,25 @@ impl Session {
         self.check_failure()?;
         let Incoming { id, scene, image, truth, world_from_base, stamp_s, learn, load_seconds } = incoming;
         let travel_m = self.travel_after(&world_from_base);
-        let work = learn.then(|| {
+        let work = if learn {
             let started = Instant::now();
             let sizes = Sizes::of(&self.config.resolution, image.width(), image.height());
             let working = sizes.image(&image).into_owned();
-            Work {
+            // Features of the input image are made here: the annotating thread has only
+            // the working one.
+            let features =
+                sizes.extracts_from_input().then(|| sizes.features(&*self.extractor, &image, &working)).transpose()?;
+            Some(Work {
                 info: FrameInfo { id, scene, world_from_base, travel_m, stamp_s },
                 sizes,
                 image: working,
-                features: None,
+                features,
                 truth,
                 extract_seconds: load_seconds + started.elapsed().as_secs_f64(),
-            }
-        });
+            })
+        } else {
+            None
+        };
         self.enqueue(world_from_base, stamp_s, work)
     }
 

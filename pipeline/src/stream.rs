@@ -324,7 +324,7 @@ pub(crate) fn image_maps_timed(predictor: Predictor, image: &RgbImage, gate: Opt
     let started = Instant::now();
     let sizes = Sizes::of(&predictor.resolution, image.width(), image.height());
     let working = sizes.image(image);
-    let features = predictor.extractor.extract(&working)?;
+    let features = sizes.features(predictor.extractor, image, &working)?;
     let extract = started.elapsed().as_secs_f64();
     let guide = predictor.refiner.map(|r| r.guide(&working, &features)).transpose()?;
     let segment = started.elapsed().as_secs_f64() - extract;
@@ -398,10 +398,10 @@ impl<'w> TestSet<'w> {
             let novel = walk.load_novel(frame)?;
             let cached = match cache_for {
                 Some((components, resolution)) if cached_bytes <= FEATURE_CACHE_BYTES => {
-                    let image = walk.load_image(frame)?;
-                    let sizes = Sizes::of(resolution, image.width(), image.height());
-                    let image = sizes.image(&image);
-                    let features = components.extractor.extract(&image)?;
+                    let input = walk.load_image(frame)?;
+                    let sizes = Sizes::of(resolution, input.width(), input.height());
+                    let image = sizes.image(&input);
+                    let features = sizes.features(&*components.extractor, &input, &image)?;
                     cached_bytes += std::mem::size_of_val(features.data());
                     if cached_bytes <= FEATURE_CACHE_BYTES {
                         let guide = components.refiner.as_ref().map(|r| r.guide(&image, &features)).transpose()?;

@@ -57,7 +57,7 @@ pub struct EveryOther {
 impl Memory for EveryOther {
     fn insert(&mut self, node: ImageNode) -> Vec<MemoryEvent> {
         self.offered += 1;
-        if self.offered % 2 == 0 {
+        if self.offered.is_multiple_of(2) {
             return vec![MemoryEvent::Dropped { node: node.id, reason: "an even-numbered offer".into() }];
         }
         let mut events = Vec::new();
@@ -184,12 +184,16 @@ fn a_memory_crate_and_one_manifest_line_make_a_listed_conforming_plugin() {
     std::fs::write(&manifest, edited).unwrap();
 
     let target = seeded_target(scratch.path());
-    let features: Vec<String> =
-        [("burn", cfg!(feature = "burn")), ("tch", cfg!(feature = "tch")), ("ort", cfg!(feature = "ort"))]
-            .into_iter()
-            .filter(|(_, on)| *on)
-            .map(|(name, _)| format!("imost/{name}"))
-            .collect();
+    let features: Vec<String> = [
+        ("burn", cfg!(feature = "burn")),
+        ("tch", cfg!(feature = "tch")),
+        ("ort", cfg!(feature = "ort")),
+        ("rerun", cfg!(feature = "rerun")),
+    ]
+    .into_iter()
+    .filter(|(_, on)| *on)
+    .map(|(name, _)| format!("imost/{name}"))
+    .collect();
     let cargo = |args: &[&str]| {
         let mut command = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
         command.current_dir(&workspace).env("CARGO_TARGET_DIR", &target);

@@ -72,7 +72,11 @@ impl Sizes {
         let (width, height) = (self.working.0 as usize, self.working.1 as usize);
         let mut pooled = Vec::with_capacity(full.channels() * width * height);
         for channel in 0..full.channels() {
-            pooled.extend(area_plane(full.channel(channel), full.width(), full.height(), width, height));
+            let plane = full.channel(channel);
+            match box_factors((full.width(), full.height()), (width, height)) {
+                Some(factors) => box_mean(plane, full.width(), factors, (width, height), &mut pooled),
+                None => pooled.extend(area_plane(plane, full.width(), full.height(), width, height)),
+            }
         }
         FeatureMap::new(full.channels(), height, width, pooled)
     }
@@ -102,6 +106,28 @@ impl Sizes {
             return Ok(map);
         }
         ScoreMap::new(width, height, resize_plane(map.values(), map.width(), map.height(), width, height))
+    }
+}
+
+/// The whole factors by which `input` shrinks to `output` on each side, if both are whole.
+fn box_factors(input: (usize, usize), output: (usize, usize)) -> Option<(usize, usize)> {
+    (input.0.is_multiple_of(output.0) && input.1.is_multiple_of(output.1))
+        .then(|| (input.0 / output.0, input.1 / output.1))
+}
+
+/// The area mean of `plane` (`width` wide) over blocks of `fx`×`fy` pixels, appended to
+/// `out`: what [`area_plane`] computes for a whole ratio, in one pass over the rows.
+fn box_mean(plane: &[f32], width: usize, (fx, fy): (usize, usize), (out_w, out_h): (usize, usize), out: &mut Vec<f32>) {
+    let scale = 1.0 / (fx * fy) as f32;
+    let mut row = vec![0.0f32; out_w];
+    for y in 0..out_h {
+        row.fill(0.0);
+        for line in plane[y * fy * width..(y + 1) * fy * width].chunks_exact(width) {
+            for (sum, block) in row.iter_mut().zip(line.chunks_exact(fx)) {
+                *sum += block.iter().sum::<f32>();
+            }
+        }
+        out.extend(row.iter().map(|sum| sum * scale));
     }
 }
 
@@ -173,6 +199,14 @@ mod tests {
         // Each working pixel the mean of the 2×2 input responses it covers: 200 and 200,
         // except the last column, whose right edge has no neighbour (200 and 0).
         assert_eq!(from_input.data(), [200.0, 200.0, 200.0, 100.0, 200.0, 200.0, 200.0, 100.0]);
+
+        // The whole-ratio pooling is the area mean.
+        let plane: Vec<f32> = (0..12 * 6).map(|i| ((i * 37) % 11) as f32 * 0.5).collect();
+        let mut boxed = Vec::new();
+        box_mean(&plane, 12, (3, 2), (4, 3), &mut boxed);
+        for (b, a) in boxed.iter().zip(area_plane(&plane, 12, 6, 4, 3)) {
+            assert!((b - a).abs() < 1e-5, "{b} against {a}");
+        }
 
         // An image no wider than the working width is extracted once, as it is.
         let sizes = Sizes::of(&input, 4, 2);

@@ -71,9 +71,10 @@ impl Sizes {
         let full = extractor.extract(input)?;
         let (width, height) = (self.working.0 as usize, self.working.1 as usize);
         let mut pooled = Vec::with_capacity(full.channels() * width * height);
+        let factors = box_factors((full.width(), full.height()), (width, height));
         for channel in 0..full.channels() {
             let plane = full.channel(channel);
-            match box_factors((full.width(), full.height()), (width, height)) {
+            match factors {
                 Some(factors) => box_mean(plane, full.width(), factors, (width, height), &mut pooled),
                 None => pooled.extend(area_plane(plane, full.width(), full.height(), width, height)),
             }

@@ -58,6 +58,12 @@ pub fn family_ablation(dir: &Path, extra: &str) -> PathBuf {
     path
 }
 
+/// The shipped default variant, `configs/imost-embedded.toml`.
+pub fn default_config() -> imost::core::config::PipelineConfig {
+    let text = std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap();
+    imost::core::config::PipelineConfig::from_toml(&text, "imost-embedded.toml").unwrap()
+}
+
 /// A repository file, by its path from the workspace root.
 pub fn repo_file(relative: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(relative)

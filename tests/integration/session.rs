@@ -8,12 +8,7 @@ use imost::core::walk::Walk;
 use imost::core::{Pose, RgbImage};
 use imost::pipeline::{RunOptions, Session, SessionOptions, run};
 
-use crate::common::{repo_file, tiny_walk};
-
-fn default_config() -> PipelineConfig {
-    let text = std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap();
-    PipelineConfig::from_toml(&text, "imost-embedded.toml").unwrap()
-}
+use crate::common::{default_config, repo_file, tiny_walk};
 
 /// The test frames' reported maps scored against their truth, through `session.predict`.
 fn scored(session: &mut Session, walk: &Walk) -> imost::core::metrics::BinaryMetrics {

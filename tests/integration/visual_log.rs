@@ -5,12 +5,11 @@
 
 use std::sync::{Arc, Mutex};
 
-use imost::core::config::PipelineConfig;
 use imost::core::walk::Walk;
 use imost::pipeline::visual_log::{LearntFrame, StreamLog, TestPrediction};
 use imost::pipeline::{RunOptions, run};
 
-use crate::common::{repo_file, tiny_walk};
+use crate::common::{default_config, repo_file, tiny_walk};
 
 /// What a log was handed, in order.
 #[derive(Debug, Default)]
@@ -56,11 +55,6 @@ impl StreamLog for Recorded {
         self.finished += 1;
         Ok(())
     }
-}
-
-fn default_config() -> PipelineConfig {
-    let text = std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap();
-    PipelineConfig::from_toml(&text, "imost-embedded.toml").unwrap()
 }
 
 #[test]

@@ -2,7 +2,8 @@
 //!
 //! - `tidy`: the house rules that a compiler does not check (imost-core depends on no
 //!   backend, every source file opens with a `//!` line, every crate uses the workspace
-//!   lints). The same checks run as a `#[test]`, so `cargo test` enforces them too.
+//!   lints, `cargo xtask` and the Python package build their dependencies as the
+//!   workspace does: `workspace-hack/`). The same checks run as a `#[test]`, so `cargo test` enforces them too.
 //! - `fetch-textures`: the richer ground textures (Debian's extremetuxracer-data).
 //! - `setup-libtorch`: libtorch for the `tch` backend, from PyPI, cached outside the clone.
 //! - `setup-onnxruntime`: onnxruntime for the `ort` backend, from PyPI, cached likewise.
@@ -19,6 +20,7 @@
 mod libtorch;
 mod onnxruntime;
 mod samples;
+mod shared_build;
 mod textures;
 mod tidy;
 mod weights;

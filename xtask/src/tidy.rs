@@ -17,6 +17,7 @@ pub fn workspace_root() -> PathBuf {
 pub fn check(root: &Path) -> anyhow::Result<Vec<String>> {
     let mut problems = core_depends_on_no_backend(root)?;
     problems.extend(file_rules(root)?);
+    problems.extend(crate::shared_build::check(root)?);
     Ok(problems)
 }
 

@@ -517,7 +517,9 @@ fn predict_and_print(config: &Path, weights: &Path, images: &[PathBuf], out: &Pa
         .collect::<anyhow::Result<Vec<_>>>()?;
     let predictor = imost::pipeline::LivePredictor::load(&parsed, weights)?;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    println!("| image | size | traversable | extract ms | segment ms | predict ms | total ms |");
+    // The refiner's segmentation runs beside the learner's pass: its column is within
+    // predict's, and the total is extract + predict.
+    println!("| image | size | traversable | extract ms | predict ms | of which beside it: segment ms | total ms |");
     println!("|---|---|---|---|---|---|---|");
     let mut totals = Vec::new();
     for (path, image) in images.iter().zip(&decoded) {
@@ -535,8 +537,8 @@ fn predict_and_print(config: &Path, weights: &Path, images: &[PathBuf], out: &Pa
             image.height(),
             called,
             s.extract * 1e3,
-            s.segment * 1e3,
             s.predict * 1e3,
+            s.segment * 1e3,
             s.total() * 1e3
         );
         totals.push(s.total());

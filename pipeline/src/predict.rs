@@ -50,16 +50,19 @@ impl PredictorState {
 pub struct StageSeconds {
     /// The downscale to the working resolution and the feature extractor.
     pub extract: f64,
-    /// The refiner's segmentation of the image (0 without a refiner).
+    /// The refiner's segmentation of the image (0 without a refiner), made on another
+    /// thread beside the learner's pass: within `predict`'s seconds, not after them.
     pub segment: f64,
-    /// The learner's traversability and reconstruction, the confidence gate, the
-    /// refinement, the image's threshold and the upsampling to the image's size.
+    /// From the features to the maps at the image's size: the learner's traversability
+    /// and reconstruction (and, beside them, the refiner's segmentation), the confidence
+    /// gate, the refinement, the image's threshold and the upsampling.
     pub predict: f64,
 }
 
 impl StageSeconds {
+    /// The prediction's wall time (the segmentation runs within `predict`).
     pub fn total(&self) -> f64 {
-        self.extract + self.segment + self.predict
+        self.extract + self.predict
     }
 }
 
@@ -128,7 +131,7 @@ impl LivePredictor {
         let predictor = predictor(&self.components, self.decision.as_ref(), self.resolution);
         let started = Instant::now();
         let (maps, extract, segment) = image_maps_timed(predictor, image, self.gate)?;
-        let predict = started.elapsed().as_secs_f64() - extract - segment;
+        let predict = started.elapsed().as_secs_f64() - extract;
         Ok(Prediction {
             traversability: maps.reported(self.gating).clone(),
             confidence: maps.confidence.map(|(c, _)| c),

@@ -39,7 +39,7 @@ use crate::overlay::write_annotation_overlay;
 use crate::predict::{Prediction, StageSeconds as PredictSeconds};
 use crate::report::{AnnotationCounts, StageSeconds, StreamReport};
 use crate::resolution::Sizes;
-use crate::stream::{Gate, Predictor, calibrate, decide, maps_of};
+use crate::stream::{Gate, Predictor, beside_the_guide, calibrate, decide, finish, forward, maps_of};
 use crate::visual_log::{FrameLoss, LearntFrame, SharedLog, with_log};
 
 /// What a frame is, for its node: its id and scene, its pose and the path length the
@@ -881,8 +881,6 @@ impl Session {
     ) -> Result<Prediction> {
         let snapshot = self.refresh_viewer()?;
         let (learner, _) = self.viewer.as_ref().ok_or_else(stopped)?;
-        let guide = self.refiner.as_ref().map(|r| r.guide(working, features)).transpose()?;
-        let segment = started.elapsed().as_secs_f64() - extract;
         let gate = snapshot.as_ref().and_then(|s| s.gate);
         let predictor = Predictor {
             extractor: &*self.extractor,
@@ -892,8 +890,10 @@ impl Session {
             decision: snapshot.as_ref().and_then(|s| s.decision.as_ref()),
             resolution: self.config.resolution,
         };
-        let maps = maps_of(predictor, features, guide.as_ref(), gate)?.at_input(sizes)?;
-        let predict = started.elapsed().as_secs_f64() - extract - segment;
+        let (forward, guide, segment) =
+            beside_the_guide(predictor.refiner, working, features, || forward(predictor, features, gate))?;
+        let maps = finish(predictor, features, forward, guide.as_ref())?.at_input(sizes)?;
+        let predict = started.elapsed().as_secs_f64() - extract;
         Ok(Prediction {
             traversability: maps.reported(self.config.confidence.gate).clone(),
             confidence: maps.confidence.map(|(c, _)| c),

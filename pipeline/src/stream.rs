@@ -319,17 +319,63 @@ fn image_maps(predictor: Predictor, image: &RgbImage, gate: Option<Gate>) -> Res
 }
 
 /// [`image_maps`], with the seconds the extractor (with the downscale) and the refiner's
-/// guide took.
+/// guide took; the guide is made beside the learner's pass (see [`beside_the_guide`]), so
+/// its seconds are within the wall time, not after the extractor's.
 pub(crate) fn image_maps_timed(predictor: Predictor, image: &RgbImage, gate: Option<Gate>) -> Result<(Maps, f64, f64)> {
     let started = Instant::now();
     let sizes = Sizes::of(&predictor.resolution, image.width(), image.height());
     let working = sizes.image(image);
     let features = sizes.features(predictor.extractor, image, &working)?;
     let extract = started.elapsed().as_secs_f64();
-    let guide = predictor.refiner.map(|r| r.guide(&working, &features)).transpose()?;
-    let segment = started.elapsed().as_secs_f64() - extract;
-    let maps = maps_of(predictor, &features, guide.as_ref(), gate)?.at_input(&sizes)?;
+    let (forward, guide, segment) =
+        beside_the_guide(predictor.refiner, &working, &features, || forward(predictor, &features, gate))?;
+    let maps = finish(predictor, &features, forward, guide.as_ref())?.at_input(&sizes)?;
     Ok((maps, extract, segment))
+}
+
+/// `pass` (the learner's forward pass) on this thread and, with a refiner, its guide of
+/// `working` on another of rayon's: the two are independent, and on two cores the
+/// segmentation's time hides behind the learner's. The learner is `Send`, not `Sync`, so
+/// it is the one that stays. Returns the guide's own seconds.
+pub(crate) fn beside_the_guide<T>(
+    refiner: Option<&dyn Refiner>,
+    working: &RgbImage,
+    features: &FeatureMap,
+    pass: impl FnOnce() -> Result<T>,
+) -> Result<(T, Option<RefineGuide>, f64)> {
+    let Some(refiner) = refiner else {
+        return Ok((pass()?, None, 0.0));
+    };
+    let mut guided = None;
+    let passed = rayon::in_place_scope(|scope| {
+        scope.spawn(|_| {
+            let started = Instant::now();
+            let guide = refiner.guide(working, features);
+            guided = Some((guide, started.elapsed().as_secs_f64()));
+        });
+        pass()
+    });
+    let (guide, seconds) = guided.ok_or_else(|| Error::InvalidInput("the refiner's guide was not made".into()))?;
+    Ok((passed?, Some(guide?), seconds))
+}
+
+/// The learner's raw maps of one image: its traversability and, with a gate, the
+/// confidence of its reconstruction.
+pub(crate) struct Forward {
+    scores: ScoreMap,
+    confidence: Option<ScoreMap>,
+}
+
+/// The learner's forward pass over `features` (one pass for both maps when gating).
+pub(crate) fn forward(predictor: Predictor, features: &FeatureMap, gate: Option<Gate>) -> Result<Forward> {
+    match gate {
+        Some(Gate { calibration, ramp }) => {
+            let (scores, errors) = predictor.learner.predict_with_reconstruction(features)?;
+            let confidence = calibration.confidence_map(&errors, ramp)?;
+            Ok(Forward { scores, confidence: Some(confidence) })
+        }
+        None => Ok(Forward { scores: predictor.learner.predict(features)?, confidence: None }),
+    }
 }
 
 /// The maps of one image's `features`: the (refined) traversability and, with `gate`,
@@ -340,20 +386,29 @@ pub(crate) fn maps_of(
     guide: Option<&RefineGuide>,
     gate: Option<Gate>,
 ) -> Result<Maps> {
+    finish(predictor, features, forward(predictor, features, gate)?, guide)
+}
+
+/// The maps of [`maps_of`] from the learner's pass: the gated product, the refinement of
+/// both maps and the image's threshold.
+pub(crate) fn finish(
+    predictor: Predictor,
+    features: &FeatureMap,
+    forward: Forward,
+    guide: Option<&RefineGuide>,
+) -> Result<Maps> {
     let refine = |scores: ScoreMap| match (predictor.refiner, guide) {
         (Some(refiner), Some(guide)) => refiner.refine(guide, &scores),
         _ => Ok(scores),
     };
-    let (scores, confidence) = match gate {
-        Some(Gate { calibration, ramp }) => {
-            // One forward pass for both maps.
-            let (scores, errors) = predictor.learner.predict_with_reconstruction(features)?;
-            let confidence = calibration.confidence_map(&errors, ramp)?;
+    let Forward { scores, confidence } = forward;
+    let confidence = match confidence {
+        Some(confidence) => {
             let gated: Vec<f32> = scores.values().iter().zip(confidence.values()).map(|(p, c)| p * c).collect();
             let gated = refine(ScoreMap::new(scores.width(), scores.height(), gated)?)?;
-            (scores, Some((confidence, gated)))
+            Some((confidence, gated))
         }
-        None => (predictor.learner.predict(features)?, None),
+        None => None,
     };
     let traversability = refine(scores)?;
     let Some(decision) = predictor.decision else {

@@ -14,7 +14,7 @@ use imost_learners::batch::{PixelBatch, check_loss};
 use imost_learners::imost_vae::{LOGVAR_LIMIT, STACKS, draw_eps};
 use imost_learners::weights::WeightStack;
 use imost_learners::{ImostVaeConfig, Network, OptimiserState};
-use ndarray::{Array2, ArrayView2, Axis, Zip, s};
+use ndarray::{Array2, ArrayView2, ShapeBuilder, Zip, s};
 use rand::RngCore;
 
 use crate::adam::Adam;
@@ -57,12 +57,6 @@ fn rows_view<'a>(values: &'a [f32], rows: usize, d: usize) -> imost_core::Result
         .map_err(|e| Error::shape("feature rows", format!("{rows} × {d}"), e.to_string()))
 }
 
-/// [a | b], side by side.
-fn join_columns(a: &Array2<f32>, b: &Array2<f32>) -> imost_core::Result<Array2<f32>> {
-    ndarray::concatenate(Axis(1), &[a.view(), b.view()])
-        .map_err(|e| Error::shape("gradient columns", format!("{} rows", a.nrows()), e.to_string()))
-}
-
 /// Per-row mean of squares of `diff`.
 fn mean_square_rows(diff: &Array2<f32>) -> Vec<f32> {
     let d = diff.ncols() as f32;
@@ -93,7 +87,7 @@ impl ImostVae {
         let eps =
             Array2::from_shape_vec((n, l), eps).map_err(|e| Error::shape("ε", format!("{n} × {l}"), e.to_string()))?;
         let sigma = logvar.mapv(|v| (v * 0.5).exp());
-        let z = &mu + &(&sigma * &eps);
+        let z = Zip::from(&mu).and(&sigma).and(&eps).map_collect(|&m, &s, &e| m + s * e);
         let dec = self.decoder.forward_train(z.view());
         let x_hat = &dec.output;
         let diff = x_hat - &x;
@@ -137,10 +131,19 @@ impl ImostVae {
         let mut grads = [self.encoder.zeros_like(), self.decoder.zeros_like(), self.head.zeros_like()];
         let c_kl = config.w_kl / n as f32;
         // The second encoder pass: ∂KL/∂μ̂ = −(μ − μ̂)/σ̂², ∂KL/∂log σ̂² = ½ − (σ² + (μ − μ̂)²)/(2σ̂²).
-        let grad_mu_hat = -(&mu_gap / &var_hat) * c_kl;
-        let grad_logvar_hat =
-            ((&var + &mu_gap.mapv(|g| g * g)) / (&var_hat * 2.0)).mapv(|q| (0.5 - q) * c_kl) * &logvar_hat_pass;
-        let grad_enc_hat = join_columns(&grad_mu_hat, &grad_logvar_hat)?;
+        // Each element in one pass, its operations in the order of the array expressions
+        // they replace, and the gradient column-major as `concatenate` made it (the bias
+        // gradient's sum runs along that layout), so the bits are the same.
+        let mut grad_enc_hat = Array2::zeros((n, 2 * l).f());
+        Zip::from(grad_enc_hat.slice_mut(s![.., ..l])).and(&mu_gap).and(&var_hat).for_each(|out, &g, &b| {
+            *out = -(g / b) * c_kl;
+        });
+        Zip::from(grad_enc_hat.slice_mut(s![.., l..]))
+            .and(&var)
+            .and(&mu_gap)
+            .and(&var_hat)
+            .and(&logvar_hat_pass)
+            .for_each(|out, &a, &g, &b, &pass| *out = (0.5 - (a + g * g) / (b * 2.0)) * c_kl * pass);
         let mut grad_x_hat = self.encoder.backward(x_hat.view(), &enc_hat, grad_enc_hat, &mut grads[0]);
         if positives > 0 {
             let c = config.w_reco * 2.0 / (d as f32 * positives as f32);
@@ -159,9 +162,21 @@ impl ImostVae {
         }
         // z = μ + σ·ε, σ = e^{½ log σ²}; plus KL's direct terms ∂/∂μ = (μ − μ̂)/σ̂²,
         // ∂/∂log σ² = −½ + σ²/(2σ̂²).
-        let grad_mu = &grad_z + &(&mu_gap / &var_hat * c_kl);
-        let grad_logvar = (&grad_z * &eps * &sigma * 0.5 + (&var / &var_hat * 0.5 - 0.5) * c_kl) * &logvar_pass;
-        let grad_enc = join_columns(&grad_mu, &grad_logvar)?;
+        let mut grad_enc = Array2::zeros((n, 2 * l).f());
+        Zip::from(grad_enc.slice_mut(s![.., ..l])).and(&grad_z).and(&mu_gap).and(&var_hat).for_each(
+            |out, &gz, &g, &b| {
+                *out = gz + g / b * c_kl;
+            },
+        );
+        // In two passes (a `Zip` takes six arrays), the sum's first term kept in f32 as
+        // the array expression kept it.
+        let mut grad_logvar = grad_enc.slice_mut(s![.., l..]);
+        Zip::from(&mut grad_logvar).and(&grad_z).and(&eps).and(&sigma).for_each(|out, &gz, &e, &sg| {
+            *out = gz * e * sg * 0.5;
+        });
+        Zip::from(&mut grad_logvar).and(&var).and(&var_hat).and(&logvar_pass).for_each(|out, &a, &b, &pass| {
+            *out = (*out + (a / b * 0.5 - 0.5) * c_kl) * pass;
+        });
         self.encoder.accumulate(x, &enc, grad_enc, &mut grads[0]);
         self.optimiser.step(&mut [&mut self.encoder, &mut self.decoder, &mut self.head], &grads);
 

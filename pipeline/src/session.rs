@@ -39,7 +39,7 @@ use crate::overlay::write_annotation_overlay;
 use crate::predict::{Prediction, StageSeconds as PredictSeconds};
 use crate::report::{AnnotationCounts, StageSeconds, StreamReport};
 use crate::resolution::Sizes;
-use crate::stream::{Gate, Predictor, beside_the_guide, calibrate, decide, finish, forward, maps_of};
+use crate::stream::{Gate, Predictor, calibrate, decide, guided_maps, maps_of};
 use crate::visual_log::{FrameLoss, LearntFrame, SharedLog, with_log};
 
 /// What a frame is, for its node: its id and scene, its pose and the path length the
@@ -890,9 +890,8 @@ impl Session {
             decision: snapshot.as_ref().and_then(|s| s.decision.as_ref()),
             resolution: self.config.resolution,
         };
-        let (forward, guide, segment) =
-            beside_the_guide(predictor.refiner, working, features, || forward(predictor, features, gate))?;
-        let maps = finish(predictor, features, forward, guide.as_ref())?.at_input(sizes)?;
+        let (maps, segment) = guided_maps(predictor, working, features, gate)?;
+        let maps = maps.at_input(sizes)?;
         let predict = started.elapsed().as_secs_f64() - extract;
         Ok(Prediction {
             traversability: maps.reported(self.config.confidence.gate).clone(),

@@ -327,17 +327,28 @@ pub(crate) fn image_maps_timed(predictor: Predictor, image: &RgbImage, gate: Opt
     let working = sizes.image(image);
     let features = sizes.features(predictor.extractor, image, &working)?;
     let extract = started.elapsed().as_secs_f64();
+    let (maps, segment) = guided_maps(predictor, &working, &features, gate)?;
+    Ok((maps.at_input(&sizes)?, extract, segment))
+}
+
+/// [`maps_of`] for an image whose refiner's guide is not made yet: the guide is made
+/// beside the learner's pass ([`beside_the_guide`]). Returns its own seconds too.
+pub(crate) fn guided_maps(
+    predictor: Predictor,
+    working: &RgbImage,
+    features: &FeatureMap,
+    gate: Option<Gate>,
+) -> Result<(Maps, f64)> {
     let (forward, guide, segment) =
-        beside_the_guide(predictor.refiner, &working, &features, || forward(predictor, &features, gate))?;
-    let maps = finish(predictor, &features, forward, guide.as_ref())?.at_input(&sizes)?;
-    Ok((maps, extract, segment))
+        beside_the_guide(predictor.refiner, working, features, || forward(predictor, features, gate))?;
+    Ok((finish(predictor, features, forward, guide.as_ref())?, segment))
 }
 
 /// `pass` (the learner's forward pass) on this thread and, with a refiner, its guide of
 /// `working` on another of rayon's: the two are independent, and on two cores the
 /// segmentation's time hides behind the learner's. The learner is `Send`, not `Sync`, so
 /// it is the one that stays. Returns the guide's own seconds.
-pub(crate) fn beside_the_guide<T>(
+fn beside_the_guide<T>(
     refiner: Option<&dyn Refiner>,
     working: &RgbImage,
     features: &FeatureMap,
@@ -361,13 +372,13 @@ pub(crate) fn beside_the_guide<T>(
 
 /// The learner's raw maps of one image: its traversability and, with a gate, the
 /// confidence of its reconstruction.
-pub(crate) struct Forward {
+struct Forward {
     scores: ScoreMap,
     confidence: Option<ScoreMap>,
 }
 
 /// The learner's forward pass over `features` (one pass for both maps when gating).
-pub(crate) fn forward(predictor: Predictor, features: &FeatureMap, gate: Option<Gate>) -> Result<Forward> {
+fn forward(predictor: Predictor, features: &FeatureMap, gate: Option<Gate>) -> Result<Forward> {
     match gate {
         Some(Gate { calibration, ramp }) => {
             let (scores, errors) = predictor.learner.predict_with_reconstruction(features)?;
@@ -391,12 +402,7 @@ pub(crate) fn maps_of(
 
 /// The maps of [`maps_of`] from the learner's pass: the gated product, the refinement of
 /// both maps and the image's threshold.
-pub(crate) fn finish(
-    predictor: Predictor,
-    features: &FeatureMap,
-    forward: Forward,
-    guide: Option<&RefineGuide>,
-) -> Result<Maps> {
+fn finish(predictor: Predictor, features: &FeatureMap, forward: Forward, guide: Option<&RefineGuide>) -> Result<Maps> {
     let refine = |scores: ScoreMap| match (predictor.refiner, guide) {
         (Some(refiner), Some(guide)) => refiner.refine(guide, &scores),
         _ => Ok(scores),

@@ -9,15 +9,14 @@
 
 use std::collections::{BTreeSet, HashMap, HashSet};
 use std::path::Path;
-use std::process::Command;
 
-use anyhow::Context as _;
+use crate::tidy::cargo_tree;
 
 /// The packages built alone that must share the workspace's build of their dependencies.
 pub const BUILT_ALONE: [&str; 2] = ["xtask", "imost-python"];
 
 /// One line of `cargo tree --prefix depth --format '{p}|{f}'`: a package with its features.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 struct Node {
     depth: usize,
     /// `name version [(source)]|feature,feature`
@@ -39,7 +38,7 @@ struct Expanded {
 }
 
 /// A parsed tree: each node's line, unit and the lines of its dependencies.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 struct Tree {
     /// Every expanded node (not the `(*)` repeats), in the order cargo printed them.
     nodes: Vec<Expanded>,
@@ -187,28 +186,15 @@ fn name_version(line: &str) -> &str {
     line.split('|').next().unwrap_or(line).split(" (").next().unwrap_or(line)
 }
 
-fn cargo_tree(root: &Path, selection: &[&str]) -> anyhow::Result<String> {
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
-    let output = Command::new(cargo)
-        .current_dir(root)
-        .arg("tree")
-        .args(selection)
-        .args(["--prefix", "depth", "--format", "{p}|{f}"])
-        .output()
-        .context("cannot run `cargo tree`")?;
-    if !output.status.success() {
-        anyhow::bail!("`cargo tree {}` failed: {}", selection.join(" "), String::from_utf8_lossy(&output.stderr));
-    }
-    Ok(String::from_utf8_lossy(&output.stdout).into_owned())
-}
-
 /// Every place where a package of [`BUILT_ALONE`] would build a dependency again.
 pub fn check(root: &Path) -> anyhow::Result<Vec<String>> {
-    let workspace = cargo_tree(root, &["--workspace", "-e", "normal,build,dev"])?;
+    let tree =
+        |selection: &[&str]| cargo_tree(root, &[selection, &["--prefix", "depth", "--format", "{p}|{f}"]].concat());
+    let workspace = tree(&["--workspace", "-e", "normal,build,dev"])?;
     let root_text = root.canonicalize().unwrap_or_else(|_| root.to_owned()).display().to_string();
     let mut problems = Vec::new();
     for package in BUILT_ALONE {
-        let alone = cargo_tree(root, &["-p", package, "-e", "normal,build"])?;
+        let alone = tree(&["-p", package, "-e", "normal,build"])?;
         problems.extend(partings(&workspace, &alone, package, &root_text));
     }
     Ok(problems)

@@ -64,16 +64,7 @@ fn file_rules(root: &Path) -> anyhow::Result<Vec<String>> {
 
 /// `cargo tree -p imost-core` must list no backend crate.
 fn core_depends_on_no_backend(root: &Path) -> anyhow::Result<Vec<String>> {
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
-    let output = Command::new(cargo)
-        .current_dir(root)
-        .args(["tree", "-p", "imost-core", "-e", "normal,build", "--prefix", "none", "--format", "{p}"])
-        .output()
-        .context("cannot run `cargo tree`")?;
-    if !output.status.success() {
-        anyhow::bail!("`cargo tree -p imost-core` failed: {}", String::from_utf8_lossy(&output.stderr));
-    }
-    let tree = String::from_utf8_lossy(&output.stdout);
+    let tree = cargo_tree(root, &["-p", "imost-core", "-e", "normal,build", "--prefix", "none", "--format", "{p}"])?;
     Ok(tree
         .lines()
         .filter_map(|line| line.split_whitespace().next())
@@ -82,6 +73,17 @@ fn core_depends_on_no_backend(root: &Path) -> anyhow::Result<Vec<String>> {
             format!("imost-core depends on the backend crate `{name}`; backends depend on the core, never the reverse")
         })
         .collect())
+}
+
+/// `cargo tree` with `args` in the workspace at `root`: its output.
+pub fn cargo_tree(root: &Path, args: &[&str]) -> anyhow::Result<String> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
+    let output =
+        Command::new(cargo).current_dir(root).arg("tree").args(args).output().context("cannot run `cargo tree`")?;
+    if !output.status.success() {
+        anyhow::bail!("`cargo tree {}` failed: {}", args.join(" "), String::from_utf8_lossy(&output.stderr));
+    }
+    Ok(String::from_utf8_lossy(&output.stdout).into_owned())
 }
 
 /// The read-only folder beside this project's own checkouts (spelt in two halves so this

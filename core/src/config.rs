@@ -321,7 +321,7 @@ impl PipelineConfig {
     fn build_components(&self) -> Result<Components, ConfigError> {
         let mut ctx = BuildContext { seed: self.seed, feature_channels: 0 };
         let extractor = self.extractor.build(&ctx).map_err(|e| e.in_table("extractor"))?;
-        ctx.feature_channels = extractor.channels();
+        ctx.feature_channels = self.resolution.feature_channels(extractor.channels());
         Ok(Components {
             annotator: Arc::from(self.annotator.build(&ctx).map_err(|e| e.in_table("annotator"))?),
             memory: self.memory.build(&ctx).map_err(|e| e.in_table("memory"))?,
@@ -382,7 +382,7 @@ pub struct Components {
 impl fmt::Debug for Components {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.debug_struct("Components")
-            .field("feature_channels", &self.extractor.channels())
+            .field("extractor_channels", &self.extractor.channels())
             .field("memory_nodes", &self.memory.len())
             .finish_non_exhaustive()
     }

@@ -102,11 +102,16 @@ impl Confusion {
 
     /// Counts one pixel: predicted traversable or not, truly traversable or not.
     pub fn add(&mut self, predicted: bool, truth: bool) {
+        self.add_many(predicted, truth, 1);
+    }
+
+    /// Counts `pixels` pixels of one prediction and truth.
+    pub fn add_many(&mut self, predicted: bool, truth: bool, pixels: u64) {
         match (predicted, truth) {
-            (true, true) => self.true_positive += 1,
-            (true, false) => self.false_positive += 1,
-            (false, true) => self.false_negative += 1,
-            (false, false) => self.true_negative += 1,
+            (true, true) => self.true_positive += pixels,
+            (true, false) => self.false_positive += pixels,
+            (false, true) => self.false_negative += pixels,
+            (false, false) => self.true_negative += pixels,
         }
     }
 
@@ -151,10 +156,25 @@ impl Confusion {
 }
 
 /// Collects scored pixels over many frames, then computes [`BinaryMetrics`] exactly.
+///
+/// The pixels are kept as runs of equal neighbours in the order they came: a mask's
+/// pixels (an annotation) and a segment-averaged map's come in long runs, so a walk's
+/// annotations take kilobytes where a list of pixels took 8 bytes each (a gigabyte for
+/// 410 frames at 640×480). Every figure is computed over the runs as it was over the
+/// pixels, bit for bit.
 #[derive(Debug, Clone, Default)]
 pub struct MetricsAccumulator {
-    /// (score, is traversable) of every labelled pixel.
-    pixels: Vec<(f32, bool)>,
+    runs: Vec<Run>,
+    /// Pixels in all runs.
+    pixels: u64,
+}
+
+/// `count` consecutive labelled pixels of the same score (bit for bit) and truth.
+#[derive(Debug, Clone, Copy)]
+struct Run {
+    score: f32,
+    positive: bool,
+    count: u32,
 }
 
 impl MetricsAccumulator {
@@ -174,18 +194,35 @@ impl MetricsAccumulator {
         if let Some(bad) = scores.iter().find(|s| !s.is_finite()) {
             return Err(Error::InvalidInput(format!("prediction holds a non-finite score {bad}")));
         }
-        self.pixels.extend(scores.iter().zip(labels).filter_map(|(&s, l)| match l {
-            Label::Traversable => Some((s, true)),
-            Label::NotTraversable => Some((s, false)),
-            Label::Unknown => None,
-        }));
+        for (&score, label) in scores.iter().zip(labels) {
+            match label {
+                Label::Traversable => self.add(score, true),
+                Label::NotTraversable => self.add(score, false),
+                Label::Unknown => {}
+            }
+        }
         Ok(())
+    }
+
+    fn add(&mut self, score: f32, positive: bool) {
+        self.pixels += 1;
+        match self.runs.last_mut() {
+            Some(run) if run.score.to_bits() == score.to_bits() && run.positive == positive && run.count < u32::MAX => {
+                run.count += 1;
+            }
+            _ => self.runs.push(Run { score, positive, count: 1 }),
+        }
+    }
+
+    /// Each collected pixel, in the order it came.
+    fn each_pixel(&self) -> impl Iterator<Item = (f32, bool)> + '_ {
+        self.runs.iter().flat_map(|run| std::iter::repeat_n((run.score, run.positive), run.count as usize))
     }
 
     /// The collected pixels as bytes (f32 score, then 0 or 1), for checkpoints.
     pub fn to_bytes(&self) -> Vec<u8> {
-        let mut out = Vec::with_capacity(self.pixels.len() * 5);
-        for &(score, truth) in &self.pixels {
+        let mut out = Vec::with_capacity(self.len() * 5);
+        for (score, truth) in self.each_pixel() {
             out.extend_from_slice(&score.to_le_bytes());
             out.push(u8::from(truth));
         }
@@ -197,42 +234,43 @@ impl MetricsAccumulator {
         if !bytes.len().is_multiple_of(5) {
             return None;
         }
-        let pixels = bytes
-            .chunks_exact(5)
-            .map(|c| match c[4] {
-                0 | 1 => Some((f32::from_le_bytes([c[0], c[1], c[2], c[3]]), c[4] == 1)),
-                _ => None,
-            })
-            .collect::<Option<_>>()?;
-        Some(Self { pixels })
+        let mut accumulator = Self::new();
+        for c in bytes.chunks_exact(5) {
+            match c[4] {
+                0 | 1 => accumulator.add(f32::from_le_bytes([c[0], c[1], c[2], c[3]]), c[4] == 1),
+                _ => return None,
+            }
+        }
+        Some(accumulator)
     }
 
     /// Merges another accumulator's pixels into this one.
     pub fn extend(&mut self, other: &MetricsAccumulator) {
-        self.pixels.extend_from_slice(&other.pixels);
+        self.runs.extend_from_slice(&other.runs);
+        self.pixels += other.pixels;
     }
 
     /// Number of labelled pixels collected.
     pub fn len(&self) -> usize {
-        self.pixels.len()
+        self.pixels as usize
     }
 
     pub fn is_empty(&self) -> bool {
-        self.pixels.is_empty()
+        self.pixels == 0
     }
 
     /// The metrics over everything pushed so far.
     pub fn finish(&self) -> BinaryMetrics {
-        let positives = self.pixels.iter().filter(|p| p.1).count() as u64;
-        let negatives = self.pixels.len() as u64 - positives;
+        let positives = self.runs.iter().filter(|r| r.positive).map(|r| u64::from(r.count)).sum::<u64>();
+        let negatives = self.pixels - positives;
         let mut confusion = Confusion::default();
-        for &(score, positive) in &self.pixels {
-            confusion.add(score >= DECISION_THRESHOLD, positive);
+        for run in &self.runs {
+            confusion.add_many(run.score >= DECISION_THRESHOLD, run.positive, u64::from(run.count));
         }
         let (auroc, alpha) = self.roc(positives, negatives);
         let reliability = self.reliability();
-        let total = self.pixels.len() as f64;
-        let ece = (!self.pixels.is_empty()).then(|| {
+        let total = self.pixels as f64;
+        let ece = (self.pixels > 0).then(|| {
             reliability
                 .iter()
                 .filter_map(|b| Some(b.pixels as f64 / total * (b.mean_score? - b.traversable_share?).abs()))
@@ -259,12 +297,16 @@ impl MetricsAccumulator {
     /// The pixels binned by score, scores clamped into [0, 1].
     fn reliability(&self) -> Vec<ReliabilityBin> {
         let mut sums = [(0u64, 0.0f64, 0u64); RELIABILITY_BINS]; // (pixels, Σ score, traversable)
-        for &(score, positive) in &self.pixels {
-            let score = f64::from(score).clamp(0.0, 1.0);
+        for run in &self.runs {
+            let score = f64::from(run.score).clamp(0.0, 1.0);
             let bin = ((score * RELIABILITY_BINS as f64) as usize).min(RELIABILITY_BINS - 1);
-            sums[bin].0 += 1;
-            sums[bin].1 += score;
-            sums[bin].2 += u64::from(positive);
+            let count = u64::from(run.count);
+            sums[bin].0 += count;
+            // Added once per pixel, in order, as the sum over the pixels was.
+            for _ in 0..count {
+                sums[bin].1 += score;
+            }
+            sums[bin].2 += if run.positive { count } else { 0 };
         }
         sums.iter()
             .enumerate()
@@ -286,21 +328,21 @@ impl MetricsAccumulator {
         if positives == 0 || negatives == 0 {
             return (None, None);
         }
-        let mut sorted = self.pixels.clone();
-        sorted.sort_unstable_by(|a, b| b.0.total_cmp(&a.0));
+        let mut sorted = self.runs.clone();
+        sorted.sort_unstable_by(|a, b| b.score.total_cmp(&a.score));
         let (p, n) = (positives as f64, negatives as f64);
         let (mut tp, mut fp) = (0u64, 0u64);
         let mut area = 0.0f64;
         let mut best: Option<(f64, f64)> = None; // (distance, threshold)
         let mut i = 0;
         while i < sorted.len() {
-            let score = sorted[i].0;
+            let score = sorted[i].score;
             let (tp_before, fp_before) = (tp, fp);
-            while i < sorted.len() && sorted[i].0 == score {
-                if sorted[i].1 {
-                    tp += 1;
+            while i < sorted.len() && sorted[i].score == score {
+                if sorted[i].positive {
+                    tp += u64::from(sorted[i].count);
                 } else {
-                    fp += 1;
+                    fp += u64::from(sorted[i].count);
                 }
                 i += 1;
             }
@@ -623,6 +665,73 @@ mod tests {
         acc.push(&[0.9, 0.8], &[T, N]).unwrap();
         acc.push(&[0.7, 0.6, 0.1], &[T, N, U]).unwrap();
         assert_eq!(acc.finish(), binary_metrics(&[0.9, 0.8, 0.7, 0.6, 0.1], &[T, N, T, N, U]).unwrap());
+    }
+
+    #[test]
+    fn runs_of_equal_pixels_score_what_the_pixels_one_by_one_do() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        // Few distinct scores (−0 and 0 among them) in runs of random length, as a mask
+        // or a segment-averaged map gives, and some pixels of unknown truth.
+        let levels = [0.0f32, -0.0, 0.05, 0.5, 0.73, 1.0];
+        let (mut scores, mut labels) = (Vec::new(), Vec::new());
+        while scores.len() < 5000 {
+            let (score, label) = (levels[rng.random_range(0..levels.len())], [T, N, U][rng.random_range(0..3)]);
+            let length = rng.random_range(1..40);
+            scores.extend(std::iter::repeat_n(score, length));
+            labels.extend(std::iter::repeat_n(label, length));
+        }
+        let mut acc = MetricsAccumulator::new();
+        acc.push(&scores[..3000], &labels[..3000]).unwrap();
+        acc.push(&scores[3000..], &labels[3000..]).unwrap();
+        assert!(acc.runs.len() * 10 < acc.len(), "{} runs for {} pixels", acc.runs.len(), acc.len());
+        let m = acc.finish();
+
+        let labelled: Vec<(f32, bool)> =
+            scores.iter().zip(&labels).filter(|(_, l)| **l != U).map(|(&s, l)| (s, *l == T)).collect();
+        let positives: Vec<f32> = labelled.iter().filter(|p| p.1).map(|p| p.0).collect();
+        let negatives: Vec<f32> = labelled.iter().filter(|p| !p.1).map(|p| p.0).collect();
+        assert_eq!((m.positives, m.negatives), (positives.len() as u64, negatives.len() as u64));
+        // AUROC by its definition: P(positive > negative) + ½ P(tie), over every pair.
+        let wins: f64 = positives
+            .iter()
+            .flat_map(|p| {
+                negatives.iter().map(move |n| {
+                    if p > n {
+                        1.0
+                    } else if p == n {
+                        0.5
+                    } else {
+                        0.0
+                    }
+                })
+            })
+            .sum();
+        let auroc = wins / (positives.len() * negatives.len()) as f64;
+        assert!((m.auroc.unwrap() - auroc).abs() < 1e-12, "{:?} against {auroc}", m.auroc);
+        let called = labelled.iter().filter(|p| p.0 >= DECISION_THRESHOLD).count() as u64;
+        let hits = labelled.iter().filter(|p| p.0 >= DECISION_THRESHOLD && p.1).count() as f64;
+        assert_eq!(m.precision, Some(hits / called as f64));
+        // Each bin's mean: its pixels' scores summed one by one, in order, bit for bit.
+        for bin in &m.reliability {
+            let inside: Vec<f64> = labelled
+                .iter()
+                .map(|p| f64::from(p.0).clamp(0.0, 1.0))
+                .filter(|&s| {
+                    ((s * RELIABILITY_BINS as f64) as usize).min(RELIABILITY_BINS - 1) as f64 / RELIABILITY_BINS as f64
+                        == bin.lower
+                })
+                .collect();
+            assert_eq!(bin.pixels, inside.len() as u64);
+            let sum = inside.iter().fold(0.0f64, |sum, &s| sum + s);
+            assert_eq!(bin.mean_score, (!inside.is_empty()).then(|| sum / inside.len() as f64));
+        }
+        // A checkpoint's bytes are one record per pixel, and read back to the same figures.
+        let bytes = acc.to_bytes();
+        assert_eq!(bytes.len(), labelled.len() * 5);
+        let read = MetricsAccumulator::from_bytes(&bytes).unwrap();
+        assert_eq!(read.finish(), m);
+        assert_eq!(read.to_bytes(), bytes);
     }
 
     #[test]

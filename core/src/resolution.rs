@@ -34,10 +34,7 @@ impl TryFrom<WidthValue> for WorkingWidth {
         match value {
             WidthValue::Name(name) if name == "input" => Ok(Self::Input),
             WidthValue::Name(name) => Err(format!("expected a width in pixels or \"input\", found \"{name}\"")),
-            WidthValue::Pixels(pixels) => match u32::try_from(pixels) {
-                Ok(pixels) if pixels >= MIN_WORKING_WIDTH => Ok(Self::Pixels(pixels)),
-                _ => Err(format!("must be at least {MIN_WORKING_WIDTH} pixels (or \"input\"), found {pixels}")),
-            },
+            WidthValue::Pixels(pixels) => width_in_pixels(pixels, "input").map(Self::Pixels),
         }
     }
 }
@@ -47,6 +44,47 @@ impl From<WorkingWidth> for WidthValue {
         match width {
             WorkingWidth::Input => Self::Name("input".to_owned()),
             WorkingWidth::Pixels(pixels) => Self::Pixels(i64::from(pixels)),
+        }
+    }
+}
+
+/// A width of at least [`MIN_WORKING_WIDTH`] pixels; `named` is the other value the key takes.
+fn width_in_pixels(pixels: i64, named: &str) -> Result<u32, String> {
+    match u32::try_from(pixels) {
+        Ok(pixels) if pixels >= MIN_WORKING_WIDTH => Ok(pixels),
+        _ => Err(format!("must be at least {MIN_WORKING_WIDTH} pixels (or \"{named}\"), found {pixels}")),
+    }
+}
+
+/// The width the annotator works at, no wider than the working width.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(try_from = "WidthValue", into = "WidthValue")]
+pub enum AnnotateWidth {
+    /// The working size, as every other component (`"working"`).
+    #[default]
+    Working,
+    /// Working images wider than this many pixels are annotated downscaled to it (area),
+    /// the mask brought back to the working size (nearest).
+    Pixels(u32),
+}
+
+impl TryFrom<WidthValue> for AnnotateWidth {
+    type Error = String;
+
+    fn try_from(value: WidthValue) -> Result<Self, String> {
+        match value {
+            WidthValue::Name(name) if name == "working" => Ok(Self::Working),
+            WidthValue::Name(name) => Err(format!("expected a width in pixels or \"working\", found \"{name}\"")),
+            WidthValue::Pixels(pixels) => width_in_pixels(pixels, "working").map(Self::Pixels),
+        }
+    }
+}
+
+impl From<AnnotateWidth> for WidthValue {
+    fn from(width: AnnotateWidth) -> Self {
+        match width {
+            AnnotateWidth::Working => Self::Name("working".to_owned()),
+            AnnotateWidth::Pixels(pixels) => Self::Pixels(i64::from(pixels)),
         }
     }
 }
@@ -79,6 +117,11 @@ pub enum ExtractAt {
     /// energies are averaged, not the pixels they respond to), at the input's extraction
     /// cost.
     Input,
+    /// Both: the working image's features, then the input's pooled to the working size
+    /// (twice the extractor's channels): the working image's edges and the input's finer
+    /// texture side by side, the learner weighing them. An image no wider than the
+    /// working width has its features twice, so the channels never depend on the input.
+    Both,
 }
 
 /// The `[resolution]` table of a variant.
@@ -94,27 +137,59 @@ pub struct ResolutionConfig {
     pub downscale: Downscale,
     /// Default `working`.
     pub extract_at: ExtractAt,
+    /// Default `"working"`: the annotator sees the working image. A smaller width
+    /// annotates it downscaled: the annotator is the loop's dearest stage at a camera's
+    /// size, while the features and the learner keep the working size's detail.
+    pub annotate_width: AnnotateWidth,
 }
 
 impl Default for ResolutionConfig {
     fn default() -> Self {
-        Self { working_width: WorkingWidth::Input, downscale: Downscale::Area, extract_at: ExtractAt::Working }
+        Self {
+            working_width: WorkingWidth::Input,
+            downscale: Downscale::Area,
+            extract_at: ExtractAt::Working,
+            annotate_width: AnnotateWidth::Working,
+        }
     }
 }
 
 impl ResolutionConfig {
+    /// The channels of the features the components see, for an extractor of
+    /// `extractor_channels`: twice them for [`ExtractAt::Both`].
+    pub fn feature_channels(&self, extractor_channels: usize) -> usize {
+        match self.extract_at {
+            ExtractAt::Both => 2 * extractor_channels,
+            ExtractAt::Working | ExtractAt::Input => extractor_channels,
+        }
+    }
+
     /// The size an image of `width`×`height` is worked at: its own when it is no wider
     /// than the working width, else the working width and the height that keeps the
     /// image's aspect (rounded, at least one row).
     pub fn working_size(&self, width: u32, height: u32) -> (u32, u32) {
         match self.working_width {
-            WorkingWidth::Pixels(working) if width > working => {
-                let rows = (f64::from(height) * f64::from(working) / f64::from(width)).round();
-                (working, (rows as u32).max(1))
-            }
-            _ => (width, height),
+            WorkingWidth::Pixels(working) => narrowed(width, height, working),
+            WorkingWidth::Input => (width, height),
         }
     }
+
+    /// The size a working image of `width`×`height` is annotated at, by the same rule.
+    pub fn annotating_size(&self, width: u32, height: u32) -> (u32, u32) {
+        match self.annotate_width {
+            AnnotateWidth::Pixels(annotating) => narrowed(width, height, annotating),
+            AnnotateWidth::Working => (width, height),
+        }
+    }
+}
+
+/// `width`×`height` at most `at_most` wide, its aspect kept (rows rounded, at least one).
+fn narrowed(width: u32, height: u32, at_most: u32) -> (u32, u32) {
+    if width <= at_most {
+        return (width, height);
+    }
+    let rows = (f64::from(height) * f64::from(at_most) / f64::from(width)).round();
+    (at_most, (rows as u32).max(1))
 }
 
 #[cfg(test)]
@@ -132,5 +207,22 @@ mod tests {
         assert_eq!(config.working_size(100_000, 1), (320, 1));
         let input = ResolutionConfig::default();
         assert_eq!(input.working_size(1280, 960), (1280, 960));
+        assert_eq!(input.annotating_size(1280, 960), (1280, 960));
+        let annotating = ResolutionConfig { annotate_width: AnnotateWidth::Pixels(320), ..input };
+        assert_eq!(annotating.annotating_size(640, 480), (320, 240));
+        assert_eq!(annotating.annotating_size(320, 240), (320, 240));
+    }
+
+    #[test]
+    fn widths_read_from_toml_name_their_other_value() {
+        let read = |text: &str| toml::from_str::<ResolutionConfig>(text).map_err(|e| e.to_string());
+        assert_eq!(read("annotate_width = 320").unwrap().annotate_width, AnnotateWidth::Pixels(320));
+        assert_eq!(read("annotate_width = \"working\"").unwrap().annotate_width, AnnotateWidth::Working);
+        let error = read("annotate_width = \"input\"").unwrap_err();
+        assert!(error.contains("\"working\""), "{error}");
+        let error = read("annotate_width = 4").unwrap_err();
+        assert!(error.contains("at least 16"), "{error}");
+        let error = read("working_width = 4").unwrap_err();
+        assert!(error.contains("\"input\""), "{error}");
     }
 }

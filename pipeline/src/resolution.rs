@@ -14,15 +14,19 @@ use imost_imaging::resize::{area_image, area_plane, resize_plane};
 pub(crate) struct Sizes {
     pub(crate) input: (u32, u32),
     pub(crate) working: (u32, u32),
+    /// The size the annotator sees, no larger than the working one.
+    pub(crate) annotating: (u32, u32),
     downscale: Downscale,
     extract_at: ExtractAt,
 }
 
 impl Sizes {
     pub(crate) fn of(config: &ResolutionConfig, width: u32, height: u32) -> Self {
+        let working = config.working_size(width, height);
         Self {
             input: (width, height),
-            working: config.working_size(width, height),
+            working,
+            annotating: config.annotating_size(working.0, working.1),
             downscale: config.downscale,
             extract_at: config.extract_at,
         }
@@ -42,57 +46,90 @@ impl Sizes {
         if !self.resampled() {
             return Cow::Borrowed(image);
         }
-        let (width, height) = self.working;
-        Cow::Owned(match self.downscale {
+        Cow::Owned(self.downscaled(image, self.working))
+    }
+
+    fn downscaled(&self, image: &RgbImage, (width, height): (u32, u32)) -> RgbImage {
+        match self.downscale {
             Downscale::Area => area_image(image, width, height),
             Downscale::Triangle => image::imageops::resize(image, width, height, FilterType::Triangle),
             Downscale::Nearest => image::imageops::resize(image, width, height, FilterType::Nearest),
-        })
+        }
     }
 
-    /// Whether the features come from the input image (`extract_at = "input"` on an
-    /// image worked smaller), not from the working one.
-    pub(crate) fn extracts_from_input(&self) -> bool {
-        self.resampled() && self.extract_at == ExtractAt::Input
+    /// Whether the annotator sees a smaller image than the working one.
+    pub(crate) fn annotates_smaller(&self) -> bool {
+        self.annotating != self.working
+    }
+
+    /// A `working` image at the annotator's size, by the configured [`Downscale`].
+    pub(crate) fn annotator_image<'a>(&self, working: &'a RgbImage) -> Cow<'a, RgbImage> {
+        if !self.annotates_smaller() {
+            return Cow::Borrowed(working);
+        }
+        Cow::Owned(self.downscaled(working, self.annotating))
+    }
+
+    /// Working-size `features` at the annotator's size, each channel area-pooled.
+    pub(crate) fn annotator_features<'a>(&self, features: &'a FeatureMap) -> Result<Cow<'a, FeatureMap>> {
+        if !self.annotates_smaller() {
+            return Ok(Cow::Borrowed(features));
+        }
+        Ok(Cow::Owned(pooled(features, self.annotating)?))
+    }
+
+    /// The camera that took the image the annotator sees.
+    pub(crate) fn annotator_camera(&self, camera: &PinholeCamera) -> PinholeCamera {
+        if self.annotating == self.input {
+            return *camera;
+        }
+        camera.resized(self.annotating.0, self.annotating.1)
+    }
+
+    /// An input-size `mask` at the annotator's size, each pixel the label under its centre.
+    pub(crate) fn mask_to_annotator(&self, mask: &Mask) -> Result<Mask> {
+        nearest(mask, self.annotating)
+    }
+
+    /// An annotator-size `mask` at the working size, each pixel the label under its centre.
+    pub(crate) fn mask_from_annotator(&self, mask: &Mask) -> Result<Mask> {
+        nearest(mask, self.working)
+    }
+
+    /// A point of the annotator's image in the working image's pixels.
+    pub(crate) fn point_from_annotator(&self, (x, y): (f64, f64)) -> (f64, f64) {
+        let scale = |to: u32, from: u32| f64::from(to) / f64::from(from);
+        (x * scale(self.working.0, self.annotating.0), y * scale(self.working.1, self.annotating.1))
     }
 
     /// The features at the working size of the frame whose input image is `input` and
-    /// working image `working`: extracted from `working`, or from `input` and each
-    /// channel area-pooled to the working size ([`ExtractAt::Input`]).
+    /// working image `working`: extracted from `working`; or from `input`, each channel
+    /// area-pooled to the working size ([`ExtractAt::Input`]); or both, the working
+    /// image's channels first ([`ExtractAt::Both`]).
     pub(crate) fn features(
         &self,
         extractor: &dyn FeatureExtractor,
         input: &RgbImage,
         working: &RgbImage,
     ) -> Result<FeatureMap> {
-        if !self.extracts_from_input() {
-            return extractor.extract(working);
-        }
-        let full = extractor.extract(input)?;
-        let (width, height) = (self.working.0 as usize, self.working.1 as usize);
-        let mut pooled = Vec::with_capacity(full.channels() * width * height);
-        let factors = box_factors((full.width(), full.height()), (width, height));
-        for channel in 0..full.channels() {
-            let plane = full.channel(channel);
-            match factors {
-                Some(factors) => box_mean(plane, full.width(), factors, (width, height), &mut pooled),
-                None => pooled.extend(area_plane(plane, full.width(), full.height(), width, height)),
+        match self.extract_at {
+            ExtractAt::Working => extractor.extract(working),
+            ExtractAt::Input if self.resampled() => self.pooled(extractor, input),
+            ExtractAt::Input => extractor.extract(working),
+            ExtractAt::Both => {
+                let own = extractor.extract(working)?;
+                let pooled = if self.resampled() { self.pooled(extractor, input)? } else { own.clone() };
+                let mut data = Vec::with_capacity(own.data().len() + pooled.data().len());
+                data.extend_from_slice(own.data());
+                data.extend_from_slice(pooled.data());
+                FeatureMap::new(own.channels() + pooled.channels(), own.height(), own.width(), data)
             }
         }
-        FeatureMap::new(full.channels(), height, width, pooled)
     }
 
-    /// The camera that took the working image.
-    pub(crate) fn camera(&self, camera: &PinholeCamera) -> PinholeCamera {
-        if !self.resampled() {
-            return *camera;
-        }
-        camera.resized(self.working.0, self.working.1)
-    }
-
-    /// An input-sized `mask` at the working size, each pixel the label under its centre.
-    pub(crate) fn mask_to_working(&self, mask: &Mask) -> Result<Mask> {
-        nearest(mask, self.working)
+    /// The features of `input`, each channel area-pooled to the working size.
+    fn pooled(&self, extractor: &dyn FeatureExtractor, input: &RgbImage) -> Result<FeatureMap> {
+        pooled(&extractor.extract(input)?, self.working)
     }
 
     /// A working-size `mask` at the input's size, each pixel the label under its centre.
@@ -108,6 +145,22 @@ impl Sizes {
         }
         ScoreMap::new(width, height, resize_plane(map.values(), map.width(), map.height(), width, height))
     }
+}
+
+/// `full` at `(width, height)`, each channel the area mean of the pixels it covers (a
+/// box mean for a whole ratio).
+fn pooled(full: &FeatureMap, (width, height): (u32, u32)) -> Result<FeatureMap> {
+    let (width, height) = (width as usize, height as usize);
+    let mut pooled = Vec::with_capacity(full.channels() * width * height);
+    let factors = box_factors((full.width(), full.height()), (width, height));
+    for channel in 0..full.channels() {
+        let plane = full.channel(channel);
+        match factors {
+            Some(factors) => box_mean(plane, full.width(), factors, (width, height), &mut pooled),
+            None => pooled.extend(area_plane(plane, full.width(), full.height(), width, height)),
+        }
+    }
+    FeatureMap::new(full.channels(), height, width, pooled)
 }
 
 /// The whole factors by which `input` shrinks to `output` on each side, if both are whole.
@@ -194,7 +247,6 @@ mod tests {
 
         let input = ResolutionConfig { extract_at: ExtractAt::Input, ..working };
         let sizes = Sizes::of(&input, 8, 4);
-        assert!(sizes.extracts_from_input());
         let from_input = sizes.features(&Edges, &image, &small).unwrap();
         assert_eq!((from_input.width(), from_input.height(), from_input.channels()), (4, 2, 1));
         // Each working pixel the mean of the 2×2 input responses it covers: 200 and 200,
@@ -209,9 +261,68 @@ mod tests {
             assert!((b - a).abs() < 1e-5, "{b} against {a}");
         }
 
-        // An image no wider than the working width is extracted once, as it is.
+        // An image no wider than the working width is extracted as it is.
         let sizes = Sizes::of(&input, 4, 2);
-        assert!(!sizes.extracts_from_input());
+        assert_eq!(sizes.features(&Edges, &small, &small).unwrap().data(), Edges.extract(&small).unwrap().data());
+    }
+
+    #[test]
+    fn both_puts_the_working_images_features_before_the_inputs_pooled_ones() {
+        let image = RgbImage::from_fn(8, 4, |x, _| image::Rgb([if x % 2 == 0 { 0 } else { 200 }, 0, 0]));
+        let both = ResolutionConfig {
+            working_width: WorkingWidth::Pixels(4),
+            extract_at: ExtractAt::Both,
+            ..Default::default()
+        };
+        assert_eq!(both.feature_channels(Edges.channels()), 2);
+        let sizes = Sizes::of(&both, 8, 4);
+        let small = sizes.image(&image);
+        let features = sizes.features(&Edges, &image, &small).unwrap();
+        assert_eq!((features.width(), features.height(), features.channels()), (4, 2, 2));
+        assert!(features.channel(0).iter().all(|&v| v == 0.0), "{:?}", features.channel(0));
+        assert_eq!(features.channel(1), [200.0, 200.0, 200.0, 100.0, 200.0, 200.0, 200.0, 100.0]);
+
+        // At the working width already: the image's own features, twice.
+        let sizes = Sizes::of(&both, 4, 2);
+        let features = sizes.features(&Edges, &small, &small).unwrap();
+        assert_eq!(features.channels(), 2);
+        assert_eq!(features.channel(0), features.channel(1));
+        assert_eq!(features.channel(0), Edges.extract(&small).unwrap().data());
+    }
+
+    #[test]
+    fn the_annotator_sees_the_working_image_pooled_and_its_mask_comes_back_at_the_working_size() {
+        use imost_core::resolution::AnnotateWidth;
+        let config = ResolutionConfig { annotate_width: AnnotateWidth::Pixels(4), ..Default::default() };
+        let sizes = Sizes::of(&config, 8, 4);
+        assert_eq!((sizes.working, sizes.annotating), ((8, 4), (4, 2)));
+        assert!(sizes.annotates_smaller());
+        let image = RgbImage::from_fn(8, 4, |x, _| image::Rgb([if x < 4 { 0 } else { 200 }, 0, 0]));
+        assert_eq!(sizes.annotator_image(&image).dimensions(), (4, 2));
+        let features = Edges.extract(&image).unwrap();
+        let seen = sizes.annotator_features(&features).unwrap();
+        assert_eq!((seen.width(), seen.height(), seen.channels()), (4, 2, 1));
+        // The edge at x = 3 | 4 lands in the second pooled column: (0 + 200) / 2.
+        assert_eq!(seen.data(), [0.0, 100.0, 0.0, 0.0, 0.0, 100.0, 0.0, 0.0]);
+
+        let camera = PinholeCamera { width: 8, height: 4, fx: 8.0, fy: 8.0, cx: 4.0, cy: 2.0 };
+        let small = sizes.annotator_camera(&camera);
+        assert_eq!((small.width, small.height, small.fx, small.cx), (4, 2, 4.0, 2.0));
+        assert_eq!(sizes.point_from_annotator((1.5, 0.5)), (3.0, 1.0));
+
+        use Label::{NotTraversable as N, Traversable as T};
+        let mask = Mask::new(4, 2, vec![T, N, N, N, T, T, N, N]).unwrap();
+        let back = sizes.mask_from_annotator(&mask).unwrap();
+        assert_eq!((back.width(), back.height()), (8, 4));
+        assert_eq!(&back.labels()[..8], [T, T, N, N, N, N, N, N]);
+        assert_eq!(&back.labels()[24..], [T, T, T, T, N, N, N, N]);
+
+        // By default the annotator sees what every component sees.
+        let sizes = Sizes::of(&ResolutionConfig::default(), 8, 4);
+        assert!(!sizes.annotates_smaller());
+        assert!(matches!(sizes.annotator_image(&image), Cow::Borrowed(_)));
+        assert!(matches!(sizes.annotator_features(&features).unwrap(), Cow::Borrowed(_)));
+        assert_eq!(sizes.annotator_camera(&camera), camera);
     }
 
     #[test]
@@ -228,7 +339,7 @@ mod tests {
         assert_eq!(sizes.working, (2, 1));
         use Label::{NotTraversable as N, Traversable as T};
         let mask = Mask::new(4, 2, vec![T, T, N, N, T, T, N, N]).unwrap();
-        let small = sizes.mask_to_working(&mask).unwrap();
+        let small = sizes.mask_to_annotator(&mask).unwrap();
         assert_eq!(small.labels(), [T, N]);
         assert_eq!(sizes.mask_to_input(&small).unwrap().labels(), mask.labels());
         // Bilinear with half-pixel centres: the two working pixels sit at x = 1 and 3.

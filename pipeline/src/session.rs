@@ -82,8 +82,9 @@ struct Work {
     sizes: Sizes,
     /// The image at the working size.
     image: RgbImage,
-    /// Its features when the caller made them (to predict); else the annotating thread does.
-    features: Option<FeatureMap>,
+    /// Its features, made on the caller's thread: there they overlap the annotation of
+    /// the frames before.
+    features: FeatureMap,
     truth: Option<Mask>,
     extract_seconds: f64,
 }
@@ -513,16 +514,23 @@ impl Session {
         let (sender, to_annotate) = mpsc::channel::<Dispatch>();
         let (to_learner, to_learn) = mpsc::channel::<ToLearn>();
         let annotating = Annotating {
-            extractor: Arc::clone(&extractor),
+            shared: Arc::clone(&shared),
             annotator: Arc::clone(&annotator),
             annotations: options.annotations.clone(),
             keep_images: options.log.is_some(),
             next: position.learned,
         };
         let spawn_error = |e| Error::InvalidInput(format!("cannot start a session thread: {e}"));
+        // The annotator's parallel scales on a pool of their own, as the learner's steps:
+        // in the shared pool they queued behind the caller's extraction of later frames.
+        let annotating_pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .thread_name(|_| "imost-annotate-pool".to_owned())
+            .build()
+            .map_err(|e| Error::InvalidInput(format!("cannot start the annotator's thread: {e}")))?;
         let annotating = std::thread::Builder::new()
             .name("imost-annotate".to_owned())
-            .spawn(move || annotating.run(&to_annotate, &to_learner))
+            .spawn(move || annotating.run(&annotating_pool, &to_annotate, &to_learner))
             .map_err(spawn_error)?;
         let learning = {
             let shared = Arc::clone(&shared);
@@ -577,8 +585,7 @@ impl Session {
         let id = self.next;
         let travel_m = self.travel_after(&world_from_base);
         let info = FrameInfo { id, scene: "live".to_owned(), world_from_base, travel_m, stamp_s };
-        let work =
-            Work { info, sizes, image: working, features: Some(features), truth: None, extract_seconds: extract };
+        let work = Work { info, sizes, image: working, features, truth: None, extract_seconds: extract };
         self.enqueue(world_from_base, stamp_s, Some(work))?;
         Ok(prediction)
     }
@@ -595,8 +602,7 @@ impl Session {
         self.predict_features(&working, &features, &sizes, extract, started)
     }
 
-    /// A frame from the walk runner: no prediction, its features made on the annotating
-    /// thread, nothing ever dropped.
+    /// A frame from the walk runner: no prediction, nothing ever dropped.
     pub(crate) fn push(&mut self, incoming: Incoming) -> Result<()> {
         self.check_failure()?;
         let Incoming { id, scene, image, truth, world_from_base, stamp_s, learn, load_seconds } = incoming;
@@ -605,10 +611,10 @@ impl Session {
             let started = Instant::now();
             let sizes = Sizes::of(&self.config.resolution, image.width(), image.height());
             let working = sizes.image(&image).into_owned();
-            // Features of the input image are made here: the annotating thread has only
-            // the working one.
-            let features =
-                sizes.extracts_from_input().then(|| sizes.features(&*self.extractor, &image, &working)).transpose()?;
+            // Made here, not on the annotating thread: the extraction of this frame then
+            // runs beside the annotation of the one before (on a 640×480 walk annotated
+            // at 320 pixels wide the two had been the loop's whole time per frame).
+            let features = sizes.features(&*self.extractor, &image, &working)?;
             Some(Work {
                 info: FrameInfo { id, scene, world_from_base, travel_m, stamp_s },
                 sizes,
@@ -846,7 +852,7 @@ impl Session {
                         footprint_width_m: self.meta.footprint_width_m,
                     };
                     let prompts = project_footprints(
-                        &work.sizes.camera(&self.meta.camera),
+                        &work.sizes.annotator_camera(&self.meta.camera),
                         &self.meta.base_from_camera,
                         &self.meta.base_from_footprint,
                         &poses,
@@ -904,7 +910,8 @@ impl Session {
     /// learning thread for snapshots, the first time).
     fn refresh_viewer(&mut self) -> Result<Option<Arc<Snapshot>>> {
         if self.viewer.is_none() {
-            let mut learner = self.config.build_learner(self.extractor.channels())?;
+            let mut learner =
+                self.config.build_learner(self.config.resolution.feature_channels(self.extractor.channels()))?;
             // The learner and memory as they are now (a resumed session's, or the initial
             // ones); from here on the learning thread publishes after each frame.
             let config = Arc::clone(&self.config);
@@ -953,7 +960,7 @@ fn config_text(config: &PipelineConfig) -> Result<String> {
 /// The annotating thread: features (when the caller did not make them), footprint
 /// prompts' mask (Sec. III-B), and the annotation drawn when asked.
 struct Annotating {
-    extractor: Arc<dyn FeatureExtractor>,
+    shared: Arc<Shared>,
     annotator: Arc<dyn Annotator>,
     annotations: Option<(PathBuf, usize)>,
     /// Whether the working image goes on to the learning thread (for a visual log).
@@ -963,15 +970,23 @@ struct Annotating {
 }
 
 impl Annotating {
-    fn run(mut self, from: &mpsc::Receiver<Dispatch>, to: &mpsc::Sender<ToLearn>) {
+    fn run(mut self, pool: &rayon::ThreadPool, from: &mpsc::Receiver<Dispatch>, to: &mpsc::Sender<ToLearn>) {
         for dispatch in from {
             let sequence = self.next;
             self.next += 1;
             let message = match dispatch {
                 Dispatch::Skip => ToLearn::Skip,
-                Dispatch::Annotate(work, prompts) => match self.prepare(sequence, *work, &prompts) {
+                Dispatch::Annotate(work, prompts) => match pool.install(|| self.prepare(sequence, *work, &prompts)) {
                     Ok(prepared) => ToLearn::Learn(Box::new(prepared)),
-                    Err(e) => ToLearn::Failed(e),
+                    Err(e) => {
+                        // Recorded before this thread lets go of its channel, so a caller
+                        // whose next frame finds the channel closed also finds why.
+                        if let Some(state) = self.shared.lock().as_mut() {
+                            state.failure.get_or_insert_with(|| e.to_string());
+                        }
+                        self.shared.changed.notify_all();
+                        ToLearn::Failed(e)
+                    }
                 },
             };
             let failed = matches!(message, ToLearn::Failed(_));
@@ -982,25 +997,20 @@ impl Annotating {
     }
 
     fn prepare(&self, sequence: u64, work: Work, prompts: &FootprintPrompts) -> Result<PreparedFrame> {
-        let Work { info, sizes, image, features, truth, mut extract_seconds } = work;
-        let features = match features {
-            Some(features) => features,
-            None => {
-                let started = Instant::now();
-                let features = self.extractor.extract(&image)?;
-                extract_seconds += started.elapsed().as_secs_f64();
-                features
-            }
-        };
+        let Work { info, sizes, image, features, truth, extract_seconds } = work;
         let started = Instant::now();
-        let working_truth = truth.as_ref().map(|t| sizes.mask_to_working(t)).transpose()?;
-        let mask = self.annotator.annotate_with_truth(&image, &features, prompts, working_truth.as_ref())?;
+        // The prompts were projected at the annotator's size (`[resolution] annotate_width`).
+        let seen = sizes.annotator_image(&image);
+        let seen_features = sizes.annotator_features(&features)?;
+        let seen_truth = truth.as_ref().map(|t| sizes.mask_to_annotator(t)).transpose()?;
+        let seen_mask = self.annotator.annotate_with_truth(&seen, &seen_features, prompts, seen_truth.as_ref())?;
         if let Some((dir, every)) = &self.annotations
             && sequence.is_multiple_of(*every as u64)
         {
             let path = dir.join(format!("{}_{:06}.png", info.scene, info.id));
-            write_annotation_overlay(&path, &image, prompts, &mask, working_truth.as_ref())?;
+            write_annotation_overlay(&path, &seen, prompts, &seen_mask, seen_truth.as_ref())?;
         }
+        let mask = sizes.mask_from_annotator(&seen_mask)?;
         // The annotation is scored at the input's size, as the predictions are.
         let scored = truth.map(|truth| Ok::<_, Error>((sizes.mask_to_input(&mask)?, truth))).transpose()?;
         Ok(PreparedFrame {
@@ -1009,7 +1019,7 @@ impl Annotating {
             features,
             mask,
             scored,
-            footprints: prompts.points.iter().map(|p| (p.x, p.y)).collect(),
+            footprints: prompts.points.iter().map(|p| sizes.point_from_annotator((p.x, p.y))).collect(),
             image: self.keep_images.then_some(image),
             extract_seconds,
             annotate_seconds: started.elapsed().as_secs_f64(),

@@ -64,3 +64,35 @@ fn a_wide_walk_is_worked_at_the_working_width_and_predicted_at_its_own() {
     let (a, b) = (at_width.predict(&narrow).unwrap(), at_input.predict(&narrow).unwrap());
     assert!(same(a.traversability.values(), b.traversability.values()), "a narrow image was resampled");
 }
+
+#[test]
+fn an_annotator_worked_smaller_sees_the_same_ground_and_one_no_smaller_changes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let walk_dir = dir.path().join("walk");
+    imost::sim::builtin_walk("five-scenes").unwrap().scaled(160, 120, 0.1).render(&walk_dir, None).unwrap();
+    let walk = Walk::open(&walk_dir).unwrap();
+    let text = std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap();
+    let at = |annotate_width: &str| {
+        let text = format!("{text}\n[resolution]\nannotate_width = {annotate_width}\n");
+        PipelineConfig::from_toml(&text, "imost-embedded.toml").unwrap()
+    };
+    let run_at = |annotate_width: &str| {
+        let out = dir.path().join(annotate_width.trim_matches('"'));
+        let report = run(&at(annotate_width), &walk, &RunOptions::quiet(&out)).unwrap();
+        (report, std::fs::read(out.join("learner.safetensors")).unwrap())
+    };
+    let (working, working_weights) = run_at("\"working\"");
+    let (wide, wide_weights) = run_at("320");
+    assert_eq!(wide_weights, working_weights, "an annotator no narrower than the image changed the run");
+    assert_eq!(wide.overall, working.overall);
+
+    let (small, small_weights) = run_at("80");
+    assert_ne!(small_weights, working_weights, "the annotator at 80 pixels wide changed nothing");
+    // Scored at the input's size, the masks made at 80×60 and brought back cover the same
+    // pixels, and the footprints projected at that size land on the same ground: a camera
+    // scaled wrongly would grow the masks from elsewhere.
+    let (a, b) = (small.annotation.as_ref().unwrap(), working.annotation.as_ref().unwrap());
+    assert_eq!((a.positives, a.negatives), (b.positives, b.negatives), "the masks came back at another size");
+    let (small_iou, working_iou) = (a.iou.unwrap(), b.iou.unwrap());
+    assert!(small_iou > 0.7 && (small_iou - working_iou).abs() < 0.1, "{small_iou} against {working_iou}");
+}

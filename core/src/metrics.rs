@@ -165,8 +165,6 @@ impl Confusion {
 #[derive(Debug, Clone, Default)]
 pub struct MetricsAccumulator {
     runs: Vec<Run>,
-    /// Pixels in all runs.
-    pixels: u64,
 }
 
 /// `count` consecutive labelled pixels of the same score (bit for bit) and truth.
@@ -205,7 +203,6 @@ impl MetricsAccumulator {
     }
 
     fn add(&mut self, score: f32, positive: bool) {
-        self.pixels += 1;
         match self.runs.last_mut() {
             Some(run) if run.score.to_bits() == score.to_bits() && run.positive == positive && run.count < u32::MAX => {
                 run.count += 1;
@@ -247,33 +244,32 @@ impl MetricsAccumulator {
     /// Merges another accumulator's pixels into this one.
     pub fn extend(&mut self, other: &MetricsAccumulator) {
         self.runs.extend_from_slice(&other.runs);
-        self.pixels += other.pixels;
     }
 
     /// Number of labelled pixels collected.
     pub fn len(&self) -> usize {
-        self.pixels as usize
+        self.runs.iter().map(|run| run.count as usize).sum()
     }
 
     pub fn is_empty(&self) -> bool {
-        self.pixels == 0
+        self.runs.is_empty()
     }
 
     /// The metrics over everything pushed so far.
     pub fn finish(&self) -> BinaryMetrics {
         let positives = self.runs.iter().filter(|r| r.positive).map(|r| u64::from(r.count)).sum::<u64>();
-        let negatives = self.pixels - positives;
+        let total = self.len() as u64;
+        let negatives = total - positives;
         let mut confusion = Confusion::default();
         for run in &self.runs {
             confusion.add_many(run.score >= DECISION_THRESHOLD, run.positive, u64::from(run.count));
         }
         let (auroc, alpha) = self.roc(positives, negatives);
         let reliability = self.reliability();
-        let total = self.pixels as f64;
-        let ece = (self.pixels > 0).then(|| {
+        let ece = (total > 0).then(|| {
             reliability
                 .iter()
-                .filter_map(|b| Some(b.pixels as f64 / total * (b.mean_score? - b.traversable_share?).abs()))
+                .filter_map(|b| Some(b.pixels as f64 / total as f64 * (b.mean_score? - b.traversable_share?).abs()))
                 .sum()
         });
         BinaryMetrics {

@@ -92,8 +92,11 @@ impl Sizes {
     }
 
     /// An annotator-size `mask` at the working size, each pixel the label under its centre.
-    pub(crate) fn mask_from_annotator(&self, mask: &Mask) -> Result<Mask> {
-        nearest(mask, self.working)
+    pub(crate) fn mask_from_annotator(&self, mask: Mask) -> Result<Mask> {
+        if !self.annotates_smaller() {
+            return Ok(mask);
+        }
+        nearest(&mask, self.working)
     }
 
     /// A point of the annotator's image in the working image's pixels.
@@ -118,11 +121,10 @@ impl Sizes {
             ExtractAt::Input => extractor.extract(working),
             ExtractAt::Both => {
                 let own = extractor.extract(working)?;
-                let pooled = if self.resampled() { self.pooled(extractor, input)? } else { own.clone() };
-                let mut data = Vec::with_capacity(own.data().len() + pooled.data().len());
-                data.extend_from_slice(own.data());
-                data.extend_from_slice(pooled.data());
-                FeatureMap::new(own.channels() + pooled.channels(), own.height(), own.width(), data)
+                let pooled = self.resampled().then(|| self.pooled(extractor, input)).transpose()?;
+                let second = pooled.as_ref().unwrap_or(&own);
+                let data = [own.data(), second.data()].concat();
+                FeatureMap::new(own.channels() + second.channels(), own.height(), own.width(), data)
             }
         }
     }
@@ -312,7 +314,7 @@ mod tests {
 
         use Label::{NotTraversable as N, Traversable as T};
         let mask = Mask::new(4, 2, vec![T, N, N, N, T, T, N, N]).unwrap();
-        let back = sizes.mask_from_annotator(&mask).unwrap();
+        let back = sizes.mask_from_annotator(mask).unwrap();
         assert_eq!((back.width(), back.height()), (8, 4));
         assert_eq!(&back.labels()[..8], [T, T, N, N, N, N, N, N]);
         assert_eq!(&back.labels()[24..], [T, T, T, T, N, N, N, N]);

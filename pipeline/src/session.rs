@@ -957,8 +957,8 @@ fn config_text(config: &PipelineConfig) -> Result<String> {
     serde_json::to_string(config).map_err(|e| Error::InvalidInput(format!("cannot encode the config: {e}")))
 }
 
-/// The annotating thread: features (when the caller did not make them), footprint
-/// prompts' mask (Sec. III-B), and the annotation drawn when asked.
+/// The annotating thread: the footprint prompts' mask (Sec. III-B), at the annotator's
+/// size and brought back to the working one, and the annotation drawn when asked.
 struct Annotating {
     shared: Arc<Shared>,
     annotator: Arc<dyn Annotator>,
@@ -1010,7 +1010,7 @@ impl Annotating {
             let path = dir.join(format!("{}_{:06}.png", info.scene, info.id));
             write_annotation_overlay(&path, &seen, prompts, &seen_mask, seen_truth.as_ref())?;
         }
-        let mask = sizes.mask_from_annotator(&seen_mask)?;
+        let mask = sizes.mask_from_annotator(seen_mask)?;
         // The annotation is scored at the input's size, as the predictions are.
         let scored = truth.map(|truth| Ok::<_, Error>((sizes.mask_to_input(&mask)?, truth))).transpose()?;
         Ok(PreparedFrame {

@@ -199,6 +199,11 @@ enum Command {
         /// Also write a contact sheet (frames and ground truth per scene) to this PNG.
         #[arg(long)]
         contact_sheet: Option<PathBuf>,
+        /// Another realisation of the sensor noise: the same world, path and poses, each
+        /// pixel's noise drawn anew (0, the default, is the walk's own). Renders of one
+        /// walk under several seeds measure how much a figure owes to its pixels.
+        #[arg(long, default_value_t = 0)]
+        sensor_seed: u32,
     },
     /// Render the built-in five-scene walk (scaled down) and run the embedded default variant on it.
     Demo {
@@ -440,7 +445,7 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
             println!("Model runtimes in this build (runtime = ...): {runtimes}");
             Ok(())
         }
-        Command::Sim { walk, out, width, height, frames_scale, textures, contact_sheet } => {
+        Command::Sim { walk, out, width, height, frames_scale, textures, contact_sheet, sensor_seed } => {
             check_scale(frames_scale)?;
             let path = Path::new(&walk);
             let plan = if path.is_file() {
@@ -449,7 +454,7 @@ fn dispatch(command: Command) -> anyhow::Result<()> {
                 imost::sim::builtin_walk_with(&walk, texture_set_for(&walk, textures.as_deref())?)?
             };
             let (w, h) = (width.unwrap_or(plan.camera.width), height.unwrap_or(plan.camera.height));
-            let plan = plan.scaled(w, h, frames_scale);
+            let plan = plan.scaled(w, h, frames_scale).with_sensor_seed(sensor_seed);
             let started = std::time::Instant::now();
             let summary = plan.render(&out, textures.as_deref())?;
             let seconds = started.elapsed().as_secs_f64();

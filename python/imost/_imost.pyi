@@ -56,5 +56,8 @@ class Session:
 
 def _run(config: str, walk: str, out: str) -> str: ...
 def _ablate(ablation: str, out: str, jobs: int = 1) -> str: ...
-def render_walk(name: str, out: PathLike, width: int = 320, height: int = 240, frames_scale: float = 1.0) -> None:
-    """Renders the built-in walk ``name`` (``imost sim``) into the folder ``out``."""
+def render_walk(
+    name: str, out: PathLike, width: int = 320, height: int = 240, frames_scale: float = 1.0, sensor_seed: int = 0
+) -> None:
+    """Renders the built-in walk ``name`` (``imost sim``) into the folder ``out``;
+    ``sensor_seed`` draws another realisation of the sensor noise (0: the walk's own)."""

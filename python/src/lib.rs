@@ -291,11 +291,22 @@ fn _ablate(py: Python<'_>, ablation: PathBuf, out: PathBuf, jobs: usize) -> PyRe
 }
 
 /// Renders the built-in walk `name` (`imost sim`) into `out`, at `width`×`height` with
-/// `frames_scale` of its frames.
+/// `frames_scale` of its frames and the sensor noise of `sensor_seed`.
 #[pyfunction]
-#[pyo3(signature = (name, out, width = 320, height = 240, frames_scale = 1.0))]
-fn render_walk(py: Python<'_>, name: &str, out: PathBuf, width: u32, height: u32, frames_scale: f64) -> PyResult<()> {
-    let plan = imost::sim::builtin_walk(name).map_err(py_error)?.scaled(width, height, frames_scale);
+#[pyo3(signature = (name, out, width = 320, height = 240, frames_scale = 1.0, sensor_seed = 0))]
+fn render_walk(
+    py: Python<'_>,
+    name: &str,
+    out: PathBuf,
+    width: u32,
+    height: u32,
+    frames_scale: f64,
+    sensor_seed: u32,
+) -> PyResult<()> {
+    let plan = imost::sim::builtin_walk(name)
+        .map_err(py_error)?
+        .scaled(width, height, frames_scale)
+        .with_sensor_seed(sensor_seed);
     py.detach(|| plan.render(&out, None)).map_err(py_error)?;
     Ok(())
 }

@@ -172,7 +172,7 @@ pub fn family_walk_with(family: &str, seed: u32, textures: TextureSet) -> Result
         }
     }
     probes.push((loading_yard(&mut probe_rng), YARD_PROBE_FRAMES));
-    Ok(WalkPlan { name: format!("{family}-{seed}"), seed, camera, odometry, scenes, probes, materials })
+    Ok(WalkPlan { name: format!("{family}-{seed}"), seed, camera, odometry, scenes, probes, materials, sensor_seed: 0 })
 }
 
 /// The same scene in evening light: darker, warmer, noisier.

@@ -24,6 +24,8 @@ pub const SCENE_SPACING_M: f64 = 10_000.0;
 pub const BASE_HEIGHT_M: f64 = 0.45;
 /// Stride length of the trot: the gait's period, metres.
 const STRIDE_M: f64 = 0.6;
+/// How far apart two sensor seeds put a walk's frame seeds.
+const SENSOR_SEED_STRIDE: u32 = 1_000_003;
 
 /// A walk ready to render: resolved scenes with their frame counts.
 #[derive(Debug, Clone)]
@@ -42,6 +44,10 @@ pub struct WalkPlan {
     /// Materials of the walk's own, added to (or replacing) the built-in ones: a
     /// generated walk's palette (`family`).
     pub materials: BTreeMap<String, MaterialSpec>,
+    /// Which realisation of the sensor noise the frames get (0: the walk's own). The
+    /// world, the path and the poses stay; only each pixel's noise changes, so a figure
+    /// can be measured over several renders of one walk (`imost sim --sensor-seed`).
+    pub sensor_seed: u32,
 }
 
 impl WalkPlan {
@@ -75,6 +81,7 @@ impl WalkPlan {
             scenes,
             probes: Vec::new(),
             materials: BTreeMap::new(),
+            sensor_seed: 0,
         })
     }
 
@@ -84,6 +91,12 @@ impl WalkPlan {
         let file: WalkFile =
             toml::from_str(&text).map_err(|e| Error::parse(path, None, None, e.to_string().trim_end()))?;
         Self::from_file(&file, path.parent().unwrap_or_else(|| Path::new(".")))
+    }
+
+    /// The same walk with the sensor noise of `sensor_seed` (see [`Self::sensor_seed`]).
+    pub fn with_sensor_seed(mut self, sensor_seed: u32) -> Self {
+        self.sensor_seed = sensor_seed;
+        self
     }
 
     /// The same walk at another resolution and with frame counts scaled (at least 2
@@ -140,7 +153,9 @@ impl WalkPlan {
         let meta = self.meta();
         let mut writer = WalkWriter::create(out, &meta)?;
         let mut odometry = Odometry::new(&self.odometry, self.seed);
-        let (mut time_s, mut frame_seed) = (0.0, 0u32);
+        // Each frame's noise comes from its seed; a sensor seed moves the whole walk's
+        // seeds a million frames along, so no two realisations share a frame's noise.
+        let (mut time_s, mut frame_seed) = (0.0, self.sensor_seed.wrapping_mul(SENSOR_SEED_STRIDE));
         let mut summary = WalkSummary { root: out.to_owned(), train_frames: 0, test_frames: 0, probe_frames: 0 };
         for (index, (world, (_, train, test))) in worlds.iter().zip(&self.scenes).enumerate() {
             let offset = Pose::translation(index as f64 * SCENE_SPACING_M, 0.0, 0.0);
@@ -380,6 +395,37 @@ mod tests {
                 std::fs::read(a.path().join(&name)).unwrap(),
                 std::fs::read(b.path().join(&name)).unwrap(),
                 "{name}"
+            );
+        }
+    }
+
+    /// Another sensor seed redraws each pixel's noise and nothing else: the poses and
+    /// every mask are byte for byte the walk's, each image differs from its twin by
+    /// noise alone (a few grey levels on average, never a different picture).
+    #[test]
+    fn a_sensor_seed_redraws_the_noise_and_keeps_the_world() {
+        let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+        let plan = small(0.02);
+        plan.clone().with_sensor_seed(0).render(a.path(), None).unwrap();
+        plan.with_sensor_seed(3).render(b.path(), None).unwrap();
+        let (own, other) = (Walk::open(a.path()).unwrap(), Walk::open(b.path()).unwrap());
+        assert_eq!(
+            std::fs::read(a.path().join("frames.csv")).unwrap(),
+            std::fs::read(b.path().join("frames.csv")).unwrap()
+        );
+        for (p, q) in own.frames.iter().zip(&other.frames) {
+            assert_eq!(own.load_mask(p).unwrap(), other.load_mask(q).unwrap(), "{}", p.image.display());
+            let (x, y) = (own.load_image(p).unwrap(), other.load_image(q).unwrap());
+            let gaps: Vec<f64> =
+                x.as_raw().iter().zip(y.as_raw()).map(|(&u, &v)| (f64::from(u) - f64::from(v)).abs()).collect();
+            let mean = gaps.iter().sum::<f64>() / gaps.len() as f64;
+            let changed = gaps.iter().filter(|g| **g > 0.0).count() as f64 / gaps.len() as f64;
+            // Uniform noise of ±0.015 on each: a mean gap of about 2.5 grey levels (JPEG
+            // in the street scene adds its own), nothing near a different scene.
+            assert!(
+                changed > 0.5 && (0.3..6.0).contains(&mean),
+                "{}: {changed} changed, mean gap {mean}",
+                p.image.display()
             );
         }
     }

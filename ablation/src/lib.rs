@@ -101,6 +101,11 @@ pub struct WalkSource {
     /// The same with `--full`. Default 1.0 (the whole walk).
     #[serde(default = "default_full_frames_scale")]
     pub full_frames_scale: f64,
+    /// Draws of the sensor noise each built-in or family walk is rendered with (`imost
+    /// sim --sensor-seed`): every run is repeated on each draw, a walk of its own in the
+    /// report (`<walk>+sensor-<seed>`; 0 is the walk's own render). Default [0].
+    #[serde(default = "default_sensor_seeds")]
+    pub sensor_seeds: Vec<u32>,
 }
 
 fn default_family_seeds() -> Vec<u32> {
@@ -117,6 +122,9 @@ fn default_frames_scale() -> f64 {
 }
 fn default_full_frames_scale() -> f64 {
     1.0
+}
+fn default_sensor_seeds() -> Vec<u32> {
+    vec![0]
 }
 
 /// One variant: a pipeline config file, relative to the ablation file.
@@ -179,6 +187,20 @@ impl AblationConfig {
                     .into());
             }
         }
+        let sensor_seeds = &config.walk.sensor_seeds;
+        let repeated = sensor_seeds.iter().enumerate().find(|(i, s)| sensor_seeds[..*i].contains(s));
+        let problem = match (sensor_seeds.is_empty(), repeated, &walk.path) {
+            (true, _, _) => Some("give at least one sensor seed (0 is the walk's own render)".to_owned()),
+            (_, Some((_, seed)), _) => Some(format!("sensor seed {seed} is given twice")),
+            (_, _, Some(_)) if sensor_seeds != &[0] => Some(
+                "a walk folder is not rendered, so it has only its own sensor noise: give [0] or leave it out"
+                    .to_owned(),
+            ),
+            _ => None,
+        };
+        if let Some(problem) = problem {
+            return Err(ConfigError::invalid("walk.sensor_seeds", problem).from_origin(&origin).into());
+        }
         for (key, scale) in
             [("walk.frames_scale", config.walk.frames_scale), ("walk.full_frames_scale", config.walk.full_frames_scale)]
         {
@@ -191,13 +213,23 @@ impl AblationConfig {
         Ok(config)
     }
 
-    /// The walks every run is repeated on: the family's members, or the one walk.
+    /// The walks every run is repeated on: the family's members, or the one walk, each
+    /// under every sensor seed (`<walk>+sensor-<seed>` but for seed 0).
     pub fn walk_names(&self) -> Vec<String> {
+        self.walks().into_iter().map(|(name, sensor_seed)| imost_sim::sensor_walk_name(&name, sensor_seed)).collect()
+    }
+
+    /// [`Self::walk_names`] as (the walk to render, its sensor seed); a walk folder has
+    /// seed 0 (it is not rendered).
+    fn walks(&self) -> Vec<(String, u32)> {
         let walk = &self.walk;
+        let rendered = |names: Vec<String>| -> Vec<(String, u32)> {
+            names.iter().flat_map(|name| walk.sensor_seeds.iter().map(move |&s| (name.clone(), s))).collect()
+        };
         match (&walk.family, &walk.builtin, &walk.path) {
-            (Some(family), _, _) => walk.family_seeds.iter().map(|seed| format!("{family}-{seed}")).collect(),
-            (None, Some(name), _) => vec![name.clone()],
-            (None, None, path) => vec![path.as_ref().map(|p| p.display().to_string()).unwrap_or_default()],
+            (Some(family), _, _) => rendered(walk.family_seeds.iter().map(|seed| format!("{family}-{seed}")).collect()),
+            (None, Some(name), _) => rendered(vec![name.clone()]),
+            (None, None, path) => vec![(path.as_ref().map(|p| p.display().to_string()).unwrap_or_default(), 0)],
         }
     }
 }
@@ -416,17 +448,18 @@ fn prepare_walk(
     if let Some(path) = &source.path {
         return Ok(ablation_dir.join(path));
     }
-    if source.family.is_some() {
-        if let Some(dir) = &options.textures {
-            imost_sim::family::check_fetched_textures(dir)?;
-        }
-        let folder = options.out.join("walks");
-        std::fs::create_dir_all(&folder).map_err(|e| Error::io(&folder, e))?;
-        let names = config.walk_names();
-        return render_walk(source, &names[walk], &folder.join(&names[walk]), options);
+    if let (Some(_), Some(dir)) = (&source.family, &options.textures) {
+        imost_sim::family::check_fetched_textures(dir)?;
     }
-    let name = source.builtin.as_deref().unwrap_or_default();
-    render_walk(source, name, &options.out.join("walk"), options)
+    let walks = config.walks();
+    let (name, sensor_seed) = &walks[walk];
+    // One built-in walk keeps the layout of single-walk results folders.
+    if source.family.is_none() && walks.len() == 1 {
+        return render_walk(source, name, *sensor_seed, &options.out.join("walk"), options);
+    }
+    let folder = options.out.join("walks");
+    std::fs::create_dir_all(&folder).map_err(|e| Error::io(&folder, e))?;
+    render_walk(source, name, *sensor_seed, &folder.join(&config.walk_names()[walk]), options)
 }
 
 /// Which runs of the plan `--task` and `--shard` run.
@@ -592,12 +625,22 @@ pub fn merge(ablation_file: &Path, options: &AblationOptions) -> Result<MergeOut
 
 /// The built-in walk `name` rendered into `walk_dir` (once; a folder rendered with other
 /// settings is an error, never overwritten).
-fn render_walk(source: &WalkSource, name: &str, walk_dir: &Path, options: &AblationOptions) -> Result<PathBuf> {
+fn render_walk(
+    source: &WalkSource,
+    name: &str,
+    sensor_seed: u32,
+    walk_dir: &Path,
+    options: &AblationOptions,
+) -> Result<PathBuf> {
     let scale = if options.full { source.full_frames_scale } else { source.frames_scale };
     let mut stamp = format!(
         "builtin = {name:?}\nwidth = {}\nheight = {}\nframes_scale = {scale}\nprobes = true\n",
         source.width, source.height
     );
+    // A stamp without the line is of the walk's own noise, as before sensor seeds existed.
+    if sensor_seed != 0 {
+        stamp.push_str(&format!("sensor_seed = {sensor_seed}\n"));
+    }
     // A stamp without the line is of the built-in set, as before the fetched one existed.
     let textures = options.texture_set(source);
     if textures == imost_sim::TextureSet::Fetched {
@@ -627,6 +670,7 @@ fn render_walk(source: &WalkSource, name: &str, walk_dir: &Path, options: &Ablat
     }
     imost_sim::builtin_walk_with(name, textures)?
         .scaled(source.width, source.height, scale)
+        .with_sensor_seed(sensor_seed)
         .render(&staging, options.textures.as_deref())?;
     imost_pipeline::report::write_atomically(&stamp_path, stamp.as_bytes())?;
     if let Err(error) = std::fs::rename(&staging, &walk_dir) {

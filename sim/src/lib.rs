@@ -20,7 +20,7 @@ pub mod world;
 
 pub use family::TextureSet;
 pub use spec::{SceneSpec, WalkFile};
-pub use walk::{WalkPlan, WalkSummary};
+pub use walk::{WalkPlan, WalkSummary, sensor_walk_name};
 
 /// The built-in scene presets, by name.
 pub const PRESETS: [(&str, &str); 5] = [

@@ -24,6 +24,15 @@ pub const SCENE_SPACING_M: f64 = 10_000.0;
 pub const BASE_HEIGHT_M: f64 = 0.45;
 /// Stride length of the trot: the gait's period, metres.
 const STRIDE_M: f64 = 0.6;
+/// The name of the walk `name` rendered with the sensor noise of `sensor_seed`:
+/// `<name>+sensor-<seed>`, or `name` itself for the walk's own noise (seed 0).
+pub fn sensor_walk_name(name: &str, sensor_seed: u32) -> String {
+    match sensor_seed {
+        0 => name.to_owned(),
+        seed => format!("{name}+sensor-{seed}"),
+    }
+}
+
 /// How far apart two sensor seeds put a walk's frame seeds.
 const SENSOR_SEED_STRIDE: u32 = 1_000_003;
 
@@ -93,8 +102,10 @@ impl WalkPlan {
         Self::from_file(&file, path.parent().unwrap_or_else(|| Path::new(".")))
     }
 
-    /// The same walk with the sensor noise of `sensor_seed` (see [`Self::sensor_seed`]).
+    /// The same walk with the sensor noise of `sensor_seed` (see [`Self::sensor_seed`]),
+    /// named `<name>+sensor-<seed>` unless the seed is 0, so its walk file says which.
     pub fn with_sensor_seed(mut self, sensor_seed: u32) -> Self {
+        self.name = sensor_walk_name(&self.name, sensor_seed);
         self.sensor_seed = sensor_seed;
         self
     }
@@ -409,6 +420,7 @@ mod tests {
         plan.clone().with_sensor_seed(0).render(a.path(), None).unwrap();
         plan.with_sensor_seed(3).render(b.path(), None).unwrap();
         let (own, other) = (Walk::open(a.path()).unwrap(), Walk::open(b.path()).unwrap());
+        assert_eq!((own.meta.name.as_str(), other.meta.name.as_str()), ("five-scenes", "five-scenes+sensor-3"));
         assert_eq!(
             std::fs::read(a.path().join("frames.csv")).unwrap(),
             std::fs::read(b.path().join("frames.csv")).unwrap()

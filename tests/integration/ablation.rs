@@ -179,6 +179,52 @@ fn bad_ablations_are_refused_before_any_run_naming_the_problem() {
     assert!(message.contains("exactly one of `builtin`, `path` and `family`"), "{message}");
     let message = refused(&|t| format!("reference = \"imost\"\n{t}"));
     assert!(message.contains("`reference` names the variant `imost`"), "{message}");
+    let message = refused(&|t| t.replace("path = \"walk\"", "path = \"walk\"\nsensor_seeds = [1]"));
+    assert!(message.contains("`walk.sensor_seeds`") && message.contains("a walk folder is not rendered"), "{message}");
+    let message = refused(&|t| t.replace("path = \"walk\"", "builtin = \"five-scenes\"\nsensor_seeds = [0, 2, 2]"));
+    assert!(message.contains("`walk.sensor_seeds`") && message.contains("2 is given twice"), "{message}");
+    let message = refused(&|t| t.replace("path = \"walk\"", "builtin = \"five-scenes\"\nsensor_seeds = []"));
+    assert!(message.contains("`walk.sensor_seeds`") && message.contains("at least one"), "{message}");
+}
+
+/// `[walk] sensor_seeds` repeats every run on other draws of a built-in walk's sensor
+/// noise, each a walk of its own: rendered once into `walks/<walk>+sensor-<seed>`, the
+/// same poses and masks as the walk's own render, other pixels, and the report's
+/// interval over walks spans the draws.
+#[test]
+fn sensor_seeds_repeat_the_runs_on_other_draws_of_the_noise() {
+    let dir = tempfile::tempdir().unwrap();
+    setup(dir.path());
+    let ablation = dir.path().join("sensor.toml");
+    std::fs::write(
+        &ablation,
+        "name = \"sensor\"\nseeds = [0]\n[walk]\nbuiltin = \"five-scenes\"\nwidth = 48\nheight = 36\n\
+         frames_scale = 0.03\nsensor_seeds = [0, 2]\n[[variant]]\nconfig = \"fast.toml\"\n",
+    )
+    .unwrap();
+    let config = AblationConfig::from_file(&ablation).unwrap();
+    assert_eq!(config.walk_names(), ["five-scenes", "five-scenes+sensor-2"]);
+    let out = dir.path().join("out");
+    let outcome = ablate(&ablation, &options(&out, 2)).unwrap();
+    assert_eq!(outcome.runs.len(), 2);
+    let walks: Vec<imost::core::walk::Walk> = ["five-scenes", "five-scenes+sensor-2"]
+        .iter()
+        .map(|name| imost::core::walk::Walk::open(&out.join("walks").join(name)).unwrap())
+        .collect();
+    assert_eq!(walks[1].meta.name, "five-scenes+sensor-2");
+    let mut images_differ = false;
+    for (own, other) in walks[0].frames.iter().zip(&walks[1].frames) {
+        assert_eq!(own.world_from_base, other.world_from_base);
+        assert_eq!(walks[0].load_mask(own).unwrap(), walks[1].load_mask(other).unwrap());
+        images_differ |= walks[0].load_image(own).unwrap() != walks[1].load_image(other).unwrap();
+    }
+    assert!(images_differ, "the second draw rendered the same pixels");
+    let row = outcome.summary.rows.iter().find(|r| r.variant == "wvn-fifo").unwrap();
+    assert_eq!(outcome.summary.walks, ["five-scenes", "five-scenes+sensor-2"]);
+    assert_eq!(row.over_walks("average_final_iou").unwrap().n, 2);
+    // Asked again, nothing is rendered or run anew.
+    let again = ablate(&ablation, &options(&out, 1)).unwrap();
+    assert!(again.runs.iter().all(|r| r.reused));
 }
 
 #[test]

@@ -114,3 +114,15 @@ def test_ablate_returns_its_results(tmp_path: pathlib.Path, walk: pathlib.Path) 
     results = imost.ablate(ablation, tmp_path / "out")
     assert json.loads(json.dumps(results))  # plain JSON all the way down
     assert (tmp_path / "out" / "report.md").is_file()
+
+
+def test_render_walk_draws_another_sensor_noise_over_the_same_walk(tmp_path: pathlib.Path, walk: pathlib.Path) -> None:
+    imost.render_walk("five-scenes", tmp_path / "other", width=80, height=60, frames_scale=0.1, sensor_seed=1)
+    own, other = list(frames(walk, "train")), list(frames(tmp_path / "other", "train"))
+    assert len(own) == len(other)
+    for (image, pose, stamp, mask), (image_1, pose_1, stamp_1, mask_1) in zip(own, other):
+        assert (pose, stamp) == (pose_1, stamp_1)
+        np.testing.assert_array_equal(mask, mask_1)
+        gap = np.abs(image.astype(np.int16) - image_1.astype(np.int16))
+        assert 0.3 < float(gap.mean()) < 6.0  # the noise redrawn, nothing else
+    assert 'name = "five-scenes+sensor-1"' in (tmp_path / "other" / "walk.toml").read_text(encoding="utf-8")

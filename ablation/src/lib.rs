@@ -459,7 +459,7 @@ fn prepare_walk(
     }
     let folder = options.out.join("walks");
     std::fs::create_dir_all(&folder).map_err(|e| Error::io(&folder, e))?;
-    render_walk(source, name, *sensor_seed, &folder.join(&config.walk_names()[walk]), options)
+    render_walk(source, name, *sensor_seed, &folder.join(imost_sim::sensor_walk_name(name, *sensor_seed)), options)
 }
 
 /// Which runs of the plan `--task` and `--shard` run.

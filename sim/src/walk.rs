@@ -165,7 +165,8 @@ impl WalkPlan {
         let mut writer = WalkWriter::create(out, &meta)?;
         let mut odometry = Odometry::new(&self.odometry, self.seed);
         // Each frame's noise comes from its seed; a sensor seed moves the whole walk's
-        // seeds a million frames along, so no two realisations share a frame's noise.
+        // seeds a million frames along, so two draws share no frame's noise (for seeds
+        // below 4 295, before the product wraps, and walks under a million frames).
         let (mut time_s, mut frame_seed) = (0.0, self.sensor_seed.wrapping_mul(SENSOR_SEED_STRIDE));
         let mut summary = WalkSummary { root: out.to_owned(), train_frames: 0, test_frames: 0, probe_frames: 0 };
         for (index, (world, (_, train, test))) in worlds.iter().zip(&self.scenes).enumerate() {

@@ -1,6 +1,7 @@
 //! The CPU kernels the native learners and HED share: a matrix product split over the
-//! threads of the current rayon pool, its bias-filled C, and the way into that pool for
-//! work that calls it.
+//! threads of the current rayon pool (`gemm`, and `gemm_thin` for the learners' thin
+//! shapes, without packing), its bias-filled C, and the way into that pool for work that
+//! calls it.
 //!
 //! C's rows (or its columns, when it has more columns than rows) are cut into one piece
 //! per thread and each piece is one call of ndarray's product (matrixmultiply's packed
@@ -13,6 +14,8 @@
 
 use ndarray::linalg::general_mat_mul;
 use ndarray::{Array2, ArrayView2, ArrayViewMut2, Axis};
+
+mod thin;
 
 /// Below this many multiply-adds (about 15 µs of one core) a piece is not worth another
 /// thread: waking a parked rayon worker costs microseconds, and the VAE's thin products
@@ -40,15 +43,50 @@ pub fn bias_rows(bias: &[f32], columns: usize) -> Array2<f32> {
 
 /// C ← α·A·B + β·C, split over the current rayon pool's threads.
 pub fn gemm(alpha: f32, a: ArrayView2<f32>, b: ArrayView2<f32>, beta: f32, c: ArrayViewMut2<f32>) {
-    let work = a.nrows() * a.ncols() * b.ncols();
-    let pieces = rayon::current_num_threads().min(work / MIN_PIECE_WORK).max(1);
-    split(alpha, a, b, beta, c, pieces);
+    split(alpha, a, b, beta, c, pieces(&a, &b), Leaf::Packed);
 }
 
-fn split(alpha: f32, a: ArrayView2<f32>, b: ArrayView2<f32>, beta: f32, mut c: ArrayViewMut2<f32>, pieces: usize) {
+/// [`gemm`] for products with a thin side, the learners' layers: without matrixmultiply's
+/// packing where the shape and the CPU allow it (`thin`), the same bits either way.
+pub fn gemm_thin(alpha: f32, a: ArrayView2<f32>, b: ArrayView2<f32>, beta: f32, c: ArrayViewMut2<f32>) {
+    let unpacked = alpha == 1.0
+        && (beta == 0.0 || beta == 1.0)
+        && c.strides()[1] == 1
+        && thin::suits(a.ncols(), b.ncols())
+        && thin::available();
+    let leaf = if unpacked { Leaf::Unpacked } else { Leaf::Packed };
+    split(alpha, a, b, beta, c, pieces(&a, &b), leaf);
+}
+
+fn pieces(a: &ArrayView2<f32>, b: &ArrayView2<f32>) -> usize {
+    let work = a.nrows() * a.ncols() * b.ncols();
+    rayon::current_num_threads().min(work / MIN_PIECE_WORK).max(1)
+}
+
+/// Which product each piece runs.
+#[derive(Clone, Copy)]
+enum Leaf {
+    /// matrixmultiply's.
+    Packed,
+    /// [`thin::product`] (α = 1, β ∈ {0, 1}, C's rows contiguous, checked by the caller).
+    Unpacked,
+}
+
+fn split(
+    alpha: f32,
+    a: ArrayView2<f32>,
+    b: ArrayView2<f32>,
+    beta: f32,
+    mut c: ArrayViewMut2<f32>,
+    pieces: usize,
+    leaf: Leaf,
+) {
     let (rows, columns) = c.dim();
     if pieces <= 1 || (rows < 2 && columns < 2) {
-        general_mat_mul(alpha, &a, &b, beta, &mut c);
+        match leaf {
+            Leaf::Packed => general_mat_mul(alpha, &a, &b, beta, &mut c),
+            Leaf::Unpacked => thin::product(a, b, beta, c),
+        }
         return;
     }
     let first = pieces / 2;
@@ -58,16 +96,16 @@ fn split(alpha: f32, a: ArrayView2<f32>, b: ArrayView2<f32>, beta: f32, mut c: A
         let (a_top, a_bottom) = a.split_at(Axis(0), at);
         let (c_top, c_bottom) = c.split_at(Axis(0), at);
         rayon::join(
-            || split(alpha, a_top, b, beta, c_top, first),
-            || split(alpha, a_bottom, b, beta, c_bottom, pieces - first),
+            || split(alpha, a_top, b, beta, c_top, first, leaf),
+            || split(alpha, a_bottom, b, beta, c_bottom, pieces - first, leaf),
         );
     } else {
         let at = columns * first / pieces;
         let (b_left, b_right) = b.split_at(Axis(1), at);
         let (c_left, c_right) = c.split_at(Axis(1), at);
         rayon::join(
-            || split(alpha, a, b_left, beta, c_left, first),
-            || split(alpha, a, b_right, beta, c_right, pieces - first),
+            || split(alpha, a, b_left, beta, c_left, first, leaf),
+            || split(alpha, a, b_right, beta, c_right, pieces - first, leaf),
         );
     }
 }
@@ -105,5 +143,69 @@ mod tests {
         general_mat_mul(1.0, &grad.t(), &x, 1.0, &mut plain);
         pool.install(|| gemm(1.0, grad.t(), x.view(), 1.0, split.view_mut()));
         assert_eq!(plain, split);
+    }
+
+    /// The learners' products without packing equal matrixmultiply's bit for bit: tall,
+    /// wide and tiny shapes, K within one block, across blocks and ragged, every edge
+    /// tile, transposed and strided operands, β 0 and 1, alone and split over threads.
+    #[test]
+    fn thin_products_are_matrixmultiplys_bit_for_bit() {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().expect("a pool");
+        let shapes = [
+            (4096, 32, 64),
+            (4096, 64, 32),
+            (4096, 16, 1),
+            (4096, 90, 64),
+            (64, 4096, 32),
+            (384, 4096, 64),
+            (33, 300, 7),
+            (5, 600, 90),
+            (90, 17, 1024),
+            (1, 3, 1),
+            (7, 1000, 130),
+            (3, 257, 17),
+        ];
+        for (m, k, n) in shapes {
+            for beta in [0.0, 1.0] {
+                // A plain and as the transpose of its transpose (column-major, as ∂Yᵀ);
+                // B plain, transposed (as Wᵀ) and a column slice of a wider matrix.
+                let a_plain = matrix(m, k, 6);
+                let a_t = matrix(k, m, 6);
+                let b_plain = matrix(k, n, 7);
+                let b_t = matrix(n, k, 7);
+                let b_wide = matrix(k, n + 5, 7);
+                let a_views = [a_plain.view(), a_t.t()];
+                let b_views = [b_plain.view(), b_t.t(), b_wide.slice(ndarray::s![.., 2..n + 2])];
+                for a in &a_views {
+                    for b in &b_views {
+                        let start = matrix(m, n, 8);
+                        let mut plain = start.clone();
+                        general_mat_mul(1.0, a, b, beta, &mut plain);
+                        let mut thin = start.clone();
+                        gemm_thin(1.0, a.view(), b.view(), beta, thin.view_mut());
+                        assert_eq!(plain, thin, "{m} × {k} × {n}, β {beta}");
+                        let mut split = start.clone();
+                        pool.install(|| gemm_thin(1.0, a.view(), b.view(), beta, split.view_mut()));
+                        assert_eq!(plain, split, "{m} × {k} × {n}, β {beta}, two threads");
+                    }
+                }
+            }
+        }
+    }
+
+    /// Where this CPU has FMA the unpacked kernel is the one those products ran, so the
+    /// test above compared it and not matrixmultiply with itself.
+    #[test]
+    fn the_unpacked_kernel_runs_where_the_cpu_has_fma() {
+        #[cfg(target_arch = "x86_64")]
+        assert_eq!(thin::available(), is_x86_feature_detected!("fma") && is_x86_feature_detected!("avx2"));
+        let (a, b) = (matrix(40, 300, 1), matrix(300, 20, 2));
+        let mut plain = Array2::zeros((40, 20));
+        general_mat_mul(1.0, &a, &b, 0.0, &mut plain);
+        let mut direct = Array2::from_elem((40, 20), f32::NAN);
+        if thin::available() {
+            thin::product(a.view(), b.view(), 0.0, direct.view_mut());
+            assert_eq!(plain, direct, "β = 0 overwrites C, NaN included");
+        }
     }
 }

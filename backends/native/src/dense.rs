@@ -1,12 +1,12 @@
 //! A stack of linear layers with ReLU between them (none after the last), with a
 //! training forward pass that keeps what the backward pass needs, and the backward
 //! pass itself: for y = x·Wᵀ + b, ∂W = ∂yᵀ·x, ∂b = Σ_rows ∂y, ∂x = ∂y·W. Every product
-//! is `imost_kernels::gemm`, split over the caller's rayon threads, bit for bit one
+//! is `imost_kernels::gemm_thin` (no packing on these thin shapes), split over the caller's rayon threads, bit for bit one
 //! thread's.
 
 use imost_core::FeatureMap;
 use imost_core::init::LinearInit;
-use imost_kernels::{bias_rows, gemm};
+use imost_kernels::{bias_rows, gemm_thin};
 use imost_learners::batch::check_map;
 use imost_learners::weights::{NamedTensor, WeightStack};
 use ndarray::{Array1, Array2, ArrayView2, Axis, s};
@@ -31,7 +31,7 @@ impl Layer {
         for mut row in out.rows_mut() {
             row.assign(&self.bias);
         }
-        gemm(1.0, x, self.weight.t(), 1.0, out.view_mut());
+        gemm_thin(1.0, x, self.weight.t(), 1.0, out.view_mut());
         out
     }
 
@@ -39,7 +39,7 @@ impl Layer {
     /// for bit: the product sums the same terms in the same order over the inputs.
     fn affine_columns(&self, x: ArrayView2<f32>) -> Array2<f32> {
         let mut out = bias_rows(self.bias.as_slice().expect("biases are built in standard layout"), x.ncols());
-        gemm(1.0, self.weight.view(), x, 1.0, out.view_mut());
+        gemm_thin(1.0, self.weight.view(), x, 1.0, out.view_mut());
         out
     }
 
@@ -161,7 +161,7 @@ impl Dense {
         let mut grad = grad_output;
         for (i, (layer, acc)) in self.layers.iter().zip(grads.iter_mut()).enumerate().rev() {
             let input = if i == 0 { x } else { trace.hidden[i - 1].view() };
-            gemm(1.0, grad.t(), input, 1.0, acc.weight.view_mut());
+            gemm_thin(1.0, grad.t(), input, 1.0, acc.weight.view_mut());
             acc.bias += &grad.sum_axis(Axis(0));
             if i == 0 {
                 break;
@@ -184,7 +184,7 @@ impl Dense {
 /// ∂x = ∂y·W for a layer's output gradient `grad`.
 fn input_gradient(grad: ArrayView2<f32>, layer: &Layer) -> Array2<f32> {
     let mut out = Array2::zeros((grad.nrows(), layer.weight.ncols()));
-    gemm(1.0, grad, layer.weight.view(), 0.0, out.view_mut());
+    gemm_thin(1.0, grad, layer.weight.view(), 0.0, out.view_mut());
     out
 }
 

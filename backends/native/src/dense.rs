@@ -38,8 +38,15 @@ impl Layer {
     /// W·x + b for columns `x` (inputs × pixels). Each output is [`Self::affine`]'s bit
     /// for bit: the product sums the same terms in the same order over the inputs.
     fn affine_columns(&self, x: ArrayView2<f32>) -> Array2<f32> {
-        let mut out = bias_rows(self.bias.as_slice().expect("biases are built in standard layout"), x.ncols());
-        gemm_thin(1.0, self.weight.view(), x, 1.0, out.view_mut());
+        self.affine_columns_first(x, self.bias.len())
+    }
+
+    /// The first `outputs` rows of [`Self::affine_columns`], the same bits: each output
+    /// row is its own sum.
+    fn affine_columns_first(&self, x: ArrayView2<f32>, outputs: usize) -> Array2<f32> {
+        let bias = self.bias.as_slice().expect("biases are built in standard layout");
+        let mut out = bias_rows(&bias[..outputs], x.ncols());
+        gemm_thin(1.0, self.weight.slice(s![..outputs, ..]), x, 1.0, out.view_mut());
         out
     }
 
@@ -106,10 +113,22 @@ impl Dense {
     /// layout, so inference transposes nothing), equal to [`Self::forward`]'s rows bit
     /// for bit.
     pub fn forward_columns(&self, x: ArrayView2<f32>) -> Array2<f32> {
-        let mut out = self.layers[0].affine_columns(x);
-        for layer in &self.layers[1..] {
+        let outputs = self.layers.last().map_or(0, |layer| layer.bias.len());
+        self.forward_columns_first(x, outputs)
+    }
+
+    /// The first `outputs` rows of [`Self::forward_columns`] (the VAE's μ without its
+    /// log-variance), the same bits, the last layer's other rows not computed.
+    pub fn forward_columns_first(&self, x: ArrayView2<f32>, outputs: usize) -> Array2<f32> {
+        let last = self.layers.len() - 1;
+        let affine = |i: usize, input: ArrayView2<f32>| {
+            let layer = &self.layers[i];
+            if i == last { layer.affine_columns_first(input, outputs) } else { layer.affine_columns(input) }
+        };
+        let mut out = affine(0, x);
+        for i in 1..self.layers.len() {
             out.mapv_inplace(relu);
-            out = layer.affine_columns(out.view());
+            out = affine(i, out.view());
         }
         out
     }

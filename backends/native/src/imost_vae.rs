@@ -200,10 +200,10 @@ impl Network for ImostVae {
     fn infer(&self, features: &FeatureMap) -> imost_core::Result<(Vec<f32>, Vec<f32>)> {
         let l = self.config.latent;
         infer_columns(features, self.inputs, |x| {
-            let encoded = self.encoder.forward_columns(x);
-            let mu = encoded.slice(s![..l, ..]);
-            let trav = self.head.forward_columns(mu).row(0).iter().map(|&v| sigmoid(v)).collect();
-            (trav, mean_square_columns(self.decoder.forward_columns(mu).view(), x))
+            // Inference reads μ alone: the log-variance rows are not computed.
+            let mu = self.encoder.forward_columns_first(x, l);
+            let trav = self.head.forward_columns(mu.view()).row(0).iter().map(|&v| sigmoid(v)).collect();
+            (trav, mean_square_columns(self.decoder.forward_columns(mu.view()).view(), x))
         })
     }
 

@@ -113,6 +113,12 @@ impl FeatureMap {
 
     /// Fails when any value is NaN or infinite, naming the first one.
     pub fn check_finite(&self) -> Result<()> {
+        // A branch-free pass per chunk (it vectorises; `position` alone does not, and this
+        // check runs on every map the learner and the refiner read), then the place.
+        let clean = self.data.chunks(4096).all(|chunk| !chunk.iter().fold(false, |bad, v| bad | !v.is_finite()));
+        if clean {
+            return Ok(());
+        }
         match self.data.iter().position(|v| !v.is_finite()) {
             None => Ok(()),
             Some(i) => {
@@ -124,6 +130,31 @@ impl FeatureMap {
                     i % plane
                 )))
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The chunked check finds a bad value in any chunk, the last and ragged one too, and
+    /// names the first: its channel and pixel.
+    #[test]
+    fn a_non_finite_value_is_found_and_placed_wherever_it_is() {
+        let (channels, height, width) = (3, 50, 70);
+        let clean = FeatureMap::new(channels, height, width, (0..10_500).map(|i| i as f32 * 0.5).collect()).unwrap();
+        assert!(clean.check_finite().is_ok());
+        for (at, bad) in [(0, f32::NAN), (4095, f32::INFINITY), (4096, f32::NEG_INFINITY), (10_499, f32::NAN)] {
+            let mut data = clean.data().to_vec();
+            data[at] = bad;
+            if at > 0 {
+                data[at - 1] = f32::MAX;
+            }
+            let message =
+                FeatureMap::new(channels, height, width, data).unwrap().check_finite().unwrap_err().to_string();
+            let plane = height * width;
+            assert!(message.contains(&format!("channel {}, pixel {}", at / plane, at % plane)), "{at}: {message}");
         }
     }
 }

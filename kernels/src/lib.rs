@@ -193,12 +193,12 @@ mod tests {
         }
     }
 
-    /// Where this CPU has FMA the unpacked kernel is the one those products ran, so the
-    /// test above compared it and not matrixmultiply with itself.
+    /// Where this CPU has AVX-512 the unpacked kernel is the one those products ran, so
+    /// the test above compared it and not matrixmultiply with itself.
     #[test]
-    fn the_unpacked_kernel_runs_where_the_cpu_has_fma() {
+    fn the_unpacked_kernel_runs_where_the_cpu_has_avx512() {
         #[cfg(target_arch = "x86_64")]
-        assert_eq!(thin::available(), is_x86_feature_detected!("fma") && is_x86_feature_detected!("avx2"));
+        assert_eq!(thin::available(), is_x86_feature_detected!("avx512f"));
         let (a, b) = (matrix(40, 300, 1), matrix(300, 20, 2));
         let mut plain = Array2::zeros((40, 20));
         general_mat_mul(1.0, &a, &b, 0.0, &mut plain);

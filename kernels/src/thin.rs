@@ -2,8 +2,8 @@
 //! without packing. matrixmultiply copies A and B into panels before every product; when
 //! C has few columns, or A few rows, that copy costs more than the multiply-adds (it was
 //! a fifth of the VAE's step, more than the kernel itself). Here A is read in place, one
-//! broadcast per multiply-add row, and B in place when its rows are contiguous (a copy of
-//! B otherwise, which is small on the learners' shapes).
+//! broadcast per row of a tile and step of K, and B in place when its rows are contiguous
+//! (a copy of B otherwise, which is small on the learners' shapes).
 //!
 //! Every element of C is matrixmultiply's sum, bit for bit: its AVX-512 kernel starts
 //! each block of [`KC`] terms of K from zero, adds the terms in order with fused

@@ -17,10 +17,12 @@ use ndarray::{Array2, ArrayView2, ArrayViewMut2, Axis};
 
 mod thin;
 
-/// Below this many multiply-adds (about 15 µs of one core) a piece is not worth another
-/// thread: waking a parked rayon worker costs microseconds, and the VAE's thin products
-/// (K of 16–64) gained nothing from splitting at a tenth of this.
-const MIN_PIECE_WORK: usize = 1 << 20;
+/// Below this many multiply-adds (about 100 µs of one core without packing) a piece is
+/// not worth another thread: waking a parked rayon worker costs tens of microseconds on
+/// this virtual machine (`futex_wake` was a seventh of the VAE's step at a million), and
+/// at this size the VAE's step at d = 32, all of whose products fall under it, took 0.8
+/// of the time (8.0–9.8 ms against 10.2–12.3, interleaved).
+const MIN_PIECE_WORK: usize = 1 << 23;
 
 /// Runs `f` on a thread of the current rayon pool and waits for it (on the caller's own
 /// thread when that is one already). A caller outside the pool that splits products

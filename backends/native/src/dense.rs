@@ -1,8 +1,8 @@
 //! A stack of linear layers with ReLU between them (none after the last), with a
 //! training forward pass that keeps what the backward pass needs, and the backward
 //! pass itself: for y = x·Wᵀ + b, ∂W = ∂yᵀ·x, ∂b = Σ_rows ∂y, ∂x = ∂y·W. Every product
-//! is `imost_kernels::gemm_thin` (no packing on these thin shapes), split over the caller's rayon threads, bit for bit one
-//! thread's.
+//! is `imost_kernels::gemm_thin` (no packing on these thin shapes), split over the
+//! caller's rayon threads, bit for bit one thread's.
 
 use imost_core::FeatureMap;
 use imost_core::init::LinearInit;

@@ -169,8 +169,8 @@ mod tests {
         ];
         for (m, k, n) in shapes {
             for beta in [0.0, 1.0] {
-                // A plain and as the transpose of its transpose (column-major, as ∂Yᵀ);
-                // B plain, transposed (as Wᵀ) and a column slice of a wider matrix.
+                // A plain and column-major (a k × m matrix's transpose, as ∂Yᵀ); B plain,
+                // transposed (as Wᵀ) and a column slice of a wider matrix.
                 let a_plain = matrix(m, k, 6);
                 let a_t = matrix(k, m, 6);
                 let b_plain = matrix(k, n, 7);

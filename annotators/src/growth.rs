@@ -29,19 +29,22 @@ pub struct Growth {
 /// Distances are measured to the segments the prompts selected, never to grown ones, so
 /// a chain of small steps cannot drift to another material. Returns the pixels added.
 pub fn grow(selected: &mut [bool], labels: &[u32], count: usize, values: &PixelFeatures<'_>, growth: Growth) -> usize {
-    let (w, h, c) = (values.width, values.height, values.channels);
-    if growth.distance <= 0.0 || count == 0 || labels.len() != w * h || selected.len() != w * h {
+    let (w, h, c) = (values.width, values.height, values.channels());
+    let sizes_agree = labels.len() == w * h && selected.len() == w * h;
+    if growth.distance <= 0.0 || count == 0 || !sizes_agree || values.planes.iter().any(|(p, _)| p.len() != w * h) {
         return 0;
     }
     let mut size = vec![0usize; count];
     let mut inside = vec![0usize; count];
     let mut sum = vec![0.0f64; count * c];
+    // Pixel by pixel, all channels at once: neighbours share a label, and one channel
+    // at a time would chain every addition on the one sum before it.
     for (pixel, &label) in labels.iter().enumerate() {
         let label = label as usize;
         size[label] += 1;
         inside[label] += usize::from(selected[pixel]);
-        for (s, v) in sum[label * c..(label + 1) * c].iter_mut().zip(&values.values[pixel * c..(pixel + 1) * c]) {
-            *s += f64::from(*v);
+        for (s, &(plane, weight)) in sum[label * c..(label + 1) * c].iter_mut().zip(&values.planes) {
+            *s += f64::from(plane[pixel] * weight);
         }
     }
     let weights: Vec<f64> =
@@ -132,7 +135,7 @@ mod tests {
 
     fn run(selected: &mut [bool], values: &[f32], growth: Growth) -> usize {
         let (labels, values) = strip(values);
-        let view = PixelFeatures { width: values.len(), height: 1, channels: 1, values: &values };
+        let view = PixelFeatures { width: values.len(), height: 1, planes: vec![(&values, 1.0)] };
         grow(selected, &labels, labels.len(), &view, growth)
     }
 
@@ -166,8 +169,8 @@ mod tests {
     fn lightness_weight_lets_a_shadow_in_and_zero_distance_turns_growth_off() {
         // Channel 0 is lightness: the shadowed segment is 0.3 darker, same colour otherwise.
         let labels = vec![0u32, 1];
-        let values = vec![0.6f32, 0.2, 0.3, 0.2];
-        let view = PixelFeatures { width: 2, height: 1, channels: 2, values: &values };
+        let (lightness, colour) = ([0.6f32, 0.3], [0.2f32, 0.2]);
+        let view = PixelFeatures { width: 2, height: 1, planes: vec![(&lightness, 1.0), (&colour, 1.0)] };
         let mut selected = [true, false];
         assert_eq!(grow(&mut selected, &labels, 2, &view, Growth { distance: 0.1, lightness_weight: 1.0 }), 0);
         assert_eq!(grow(&mut selected, &labels, 2, &view, Growth { distance: 0.1, lightness_weight: 0.25 }), 1);

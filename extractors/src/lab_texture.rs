@@ -7,7 +7,7 @@ use imost_core::{ConfigError, FeatureExtractor, FeatureMap, Result, RgbImage};
 
 use rayon::prelude::*;
 
-use imost_imaging::blur::gaussian;
+use imost_imaging::blur::{gaussian, gaussian_into};
 use imost_imaging::lab::rgb_to_lab;
 
 /// `kind = "lab_texture"`.
@@ -106,12 +106,23 @@ impl FeatureExtractor for LabTexture {
         if config.contrast_scale > 0.0 {
             groups.push(Group::Contrast(config.contrast_scale));
         }
-        // The groups are independent, so they run in parallel; the output order is
-        // the groups' order whatever the scheduling.
-        let planes: Vec<Vec<Vec<f32>>> =
-            groups.par_iter().map(|group| group.planes(&lab, width, height, config.energy_window)).collect();
-        let channels: Vec<Vec<f32>> = planes.into_iter().flatten().collect();
-        FeatureMap::new(channels.len(), height, width, channels.concat())
+        // The groups are independent, so they run in parallel, each into its own
+        // channels of the map: the output order is the groups' order whatever the
+        // scheduling.
+        let pixels = width * height;
+        let mut data = vec![0.0f32; self.channels() * pixels];
+        let mut outputs = Vec::with_capacity(groups.len());
+        let mut rest = data.as_mut_slice();
+        for group in &groups {
+            let (head, tail) = rest.split_at_mut(group.channels() * pixels);
+            outputs.push(head);
+            rest = tail;
+        }
+        groups
+            .par_iter()
+            .zip(outputs)
+            .for_each(|(group, out)| group.write(&lab, width, height, config.energy_window, out));
+        FeatureMap::new(self.channels(), height, width, data)
     }
 }
 
@@ -127,18 +138,25 @@ enum Group {
 }
 
 impl Group {
-    fn planes(self, lab: &[Vec<f32>; 3], width: usize, height: usize, energy_window: f32) -> Vec<Vec<f32>> {
+    fn channels(self) -> usize {
         match self {
-            Group::Colour(sigma) => lab
-                .iter()
-                .enumerate()
-                .map(|(c, plane)| {
+            Group::Colour(_) => 3,
+            Group::Texture(_) => 4,
+            Group::Contrast(_) => 1,
+        }
+    }
+
+    /// The group's channels into `out`, one plane of `width × height` after another.
+    fn write(self, lab: &[Vec<f32>; 3], width: usize, height: usize, energy_window: f32, out: &mut [f32]) {
+        let pixels = width * height;
+        match self {
+            Group::Colour(sigma) => {
+                for (c, (plane, smooth)) in lab.iter().zip(out.chunks_exact_mut(pixels)).enumerate() {
                     let offset = if c == 0 { LAB_UNIT } else { 0.0 };
-                    let mut smooth = gaussian(plane, width, height, sigma);
+                    gaussian_into(plane, width, height, sigma, smooth);
                     smooth.iter_mut().for_each(|v| *v = (*v - offset) / LAB_UNIT);
-                    smooth
-                })
-                .collect(),
+                }
+            }
             Group::Texture(sigma) => {
                 let smooth = gaussian(&lab[0], width, height, sigma);
                 let (gx, gy) = gradients(&smooth, width, height);
@@ -150,14 +168,10 @@ impl Group {
                     gx.iter().zip(&gy).map(|(x, y)| ((x + y) * diagonal).abs()).collect(),
                     gx.iter().zip(&gy).map(|(x, y)| ((x - y) * diagonal).abs()).collect(),
                 ];
-                energies
-                    .into_iter()
-                    .map(|energy| {
-                        let mut pooled = gaussian(&energy, width, height, sigma * energy_window);
-                        pooled.iter_mut().for_each(|v| *v = compress(*v / ENERGY_UNIT));
-                        pooled
-                    })
-                    .collect()
+                for (energy, pooled) in energies.iter().zip(out.chunks_exact_mut(pixels)) {
+                    gaussian_into(energy, width, height, sigma * energy_window, pooled);
+                    pooled.iter_mut().for_each(|v| *v = compress(*v / ENERGY_UNIT));
+                }
             }
             Group::Contrast(sigma) => {
                 // Variance is shift-invariant; centring on the image's mean keeps
@@ -167,7 +181,9 @@ impl Group {
                 let mean = gaussian(&lightness, width, height, sigma);
                 let squares: Vec<f32> = lightness.iter().map(|v| v * v).collect();
                 let mean_sq = gaussian(&squares, width, height, sigma);
-                vec![mean.iter().zip(&mean_sq).map(|(m, s)| (s - m * m).max(0.0).sqrt() / CONTRAST_UNIT).collect()]
+                for ((o, m), s) in out.iter_mut().zip(&mean).zip(&mean_sq) {
+                    *o = (s - m * m).max(0.0).sqrt() / CONTRAST_UNIT;
+                }
             }
         }
     }

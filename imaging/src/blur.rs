@@ -5,24 +5,37 @@
 
 /// Smooths `plane` (`width`×`height`) with a Gaussian of standard deviation `sigma` px.
 pub fn gaussian(plane: &[f32], width: usize, height: usize, sigma: f32) -> Vec<f32> {
-    let mut out = plane.to_vec();
+    let mut out = vec![0.0; plane.len()];
+    gaussian_into(plane, width, height, sigma, &mut out);
+    out
+}
+
+/// [`gaussian`] into `out`, which holds as many values as `plane`: a caller that owns
+/// the destination (a feature map's channel) saves a plane's allocation and copy.
+///
+/// # Panics
+/// When `out` and `plane` differ in length.
+pub fn gaussian_into(plane: &[f32], width: usize, height: usize, sigma: f32, out: &mut [f32]) {
+    assert_eq!(out.len(), plane.len(), "gaussian_into: the output must hold the plane");
     if sigma <= 0.0 || width == 0 || height == 0 {
-        return out;
+        out.copy_from_slice(plane);
+        return;
     }
     let mut scratch = vec![0.0; plane.len()];
     if sigma <= 2.0 {
         let kernel = kernel(sigma);
-        convolve_rows(&out, &mut scratch, width, height, &kernel);
-        convolve_cols(&scratch, &mut out, width, height, &kernel);
+        convolve_rows(plane, &mut scratch, width, height, &kernel);
+        convolve_cols(&scratch, out, width, height, &kernel);
     } else {
         // Three boxes of width w have variance 3(w² − 1)/12 = σ².
         let radius = (((4.0 * sigma * sigma + 1.0).sqrt() - 1.0) / 2.0).round().max(1.0) as usize;
-        for _ in 0..3 {
-            box_rows(&out, &mut scratch, width, height, radius);
-            box_cols(&scratch, &mut out, width, height, radius);
+        box_rows(plane, &mut scratch, width, height, radius);
+        box_cols(&scratch, out, width, height, radius);
+        for _ in 1..3 {
+            box_rows(out, &mut scratch, width, height, radius);
+            box_cols(&scratch, out, width, height, radius);
         }
     }
-    out
 }
 
 fn kernel(sigma: f32) -> Vec<f32> {

@@ -165,6 +165,36 @@ fn demo_renders_its_walk_and_runs_the_embedded_default() {
     assert!(out.join("run/metrics.json").is_file());
 }
 
+/// The bytes mimalloc's exit statistics (`MIMALLOC_SHOW_STATS`) say it handed back to
+/// the kernel, as printed ("0", "26.1 MiB").
+fn purged(output: &Output) -> String {
+    let message = stderr(output);
+    let line = message.lines().find(|l| l.trim_start().starts_with("purged")).unwrap_or_else(|| {
+        panic!("no `purged` line in mimalloc's statistics: {message}");
+    });
+    line.split(':').nth(1).unwrap().trim().to_owned()
+}
+
+#[test]
+fn the_binary_keeps_freed_memory_unless_the_environment_says_otherwise() {
+    let dir = tempfile::tempdir().unwrap();
+    let render = |out: &str, purge_delay: Option<&str>| {
+        let mut command = Command::new(env!("CARGO_BIN_EXE_imost"));
+        command.args(["sim", "five-scenes", "--frames-scale", "0.03", "--out"]).arg(dir.path().join(out));
+        command.env("MIMALLOC_SHOW_STATS", "1").env_remove("MIMALLOC_PURGE_DELAY");
+        if let Some(delay) = purge_delay {
+            command.env("MIMALLOC_PURGE_DELAY", delay);
+        }
+        let output = command.output().unwrap();
+        assert!(output.status.success(), "{}", stderr(&output));
+        output
+    };
+    assert_eq!(purged(&render("kept", None)), "0", "the binary handed freed memory back to the kernel");
+    // The same work, purging at once as the environment asks: memory does go back.
+    let asked = purged(&render("purged", Some("0")));
+    assert_ne!(asked, "0", "MIMALLOC_PURGE_DELAY=0 was not obeyed, or the render freed nothing");
+}
+
 fn write_config(dir: &Path, from: &str, edit: impl Fn(&str) -> String) -> String {
     let text = std::fs::read_to_string(repo_file(from)).unwrap();
     let path = dir.join("edited.toml");

@@ -164,7 +164,15 @@ fn step_cost(nodes: usize) -> f64 {
     median((0..15).map(|_| timed(|| learner.train_step(&batch, &mut rng).expect("a step")).1 * 1e3).collect())
 }
 
+/// The binary's allocator and its setting, so that each stage costs here what it costs
+/// in `imost run` and `imost predict`.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+#[allow(unsafe_code)]
 fn main() {
+    // SAFETY: first in `main`, before any other thread exists.
+    unsafe { imost::keep_freed_memory() };
     imost::ablation::register_font();
     let frames: usize = std::env::var("IMOST_BENCH_FRAMES").map_or(12, |v| v.parse().expect("a frame count"));
     let out = std::env::var_os("IMOST_BENCH_OUT")

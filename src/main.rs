@@ -228,8 +228,10 @@ enum Command {
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
+#[allow(unsafe_code)]
 fn main() -> ExitCode {
-    keep_freed_memory();
+    // SAFETY: first in `main`, before any other thread exists.
+    unsafe { imost::keep_freed_memory() };
     keep_candle_elementwise_ops_on_one_thread();
     match dispatch(Cli::parse().command) {
         Ok(()) => ExitCode::SUCCESS,
@@ -237,23 +239,6 @@ fn main() -> ExitCode {
             eprintln!("error: {error:#}");
             ExitCode::FAILURE
         }
-    }
-}
-
-/// mimalloc hands memory that stayed free for 10 ms back to the kernel
-/// (`purge_delay`). A frame takes longer, so each frame's buffers came back as fresh
-/// pages the kernel zeroed: at 640×480 a fifth of the loop's time. Kept instead, the
-/// loop ran at 9.4–11.2 frames/s against 7.4–8.9, its peak resident memory 1.74 GB
-/// against 1.72 (docs/experiments/020). `MIMALLOC_PURGE_DELAY`, when set, wins.
-#[allow(unsafe_code)]
-fn keep_freed_memory() {
-    /// `mi_option_purge_delay`'s place in mimalloc 3's `mi_option_e`, which
-    /// libmimalloc-sys does not name.
-    const PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
-    if std::env::var_os("MIMALLOC_PURGE_DELAY").is_none() {
-        // SAFETY: `mi_option_set` is not thread safe; it is called first in `main`,
-        // before any other thread exists.
-        unsafe { libmimalloc_sys::mi_option_set(PURGE_DELAY, -1) };
     }
 }
 

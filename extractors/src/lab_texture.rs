@@ -111,6 +111,10 @@ impl FeatureExtractor for LabTexture {
         // scheduling.
         let pixels = width * height;
         let mut data = vec![0.0f32; self.channels() * pixels];
+        if pixels == 0 {
+            // Nothing to smooth (and no plane to split the map into).
+            return FeatureMap::new(self.channels(), height, width, data);
+        }
         let mut outputs = Vec::with_capacity(groups.len());
         let mut rest = data.as_mut_slice();
         for group in &groups {
@@ -232,6 +236,14 @@ mod tests {
 
     fn extractor() -> LabTexture {
         LabTexture::new(LabTextureConfig::default())
+    }
+
+    #[test]
+    fn an_empty_image_gives_an_empty_map() {
+        for (w, h) in [(0, 10), (20, 0)] {
+            let map = extractor().extract(&RgbImage::new(w, h)).unwrap();
+            assert_eq!((map.channels(), map.height(), map.width()), (19, h as usize, w as usize));
+        }
     }
 
     #[test]

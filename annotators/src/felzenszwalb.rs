@@ -112,24 +112,25 @@ pub fn sorted_edges(features: &PixelFeatures<'_>) -> Result<Edges> {
         .par_chunks_mut(per_row)
         .enumerate()
         .for_each_init(|| vec![0.0f32; 4 * w], |sums, (y, out)| row_edges(features, y, sums, out));
-    last_row_edges(features, last);
+    row_edges(features, h - 1, &mut vec![0.0f32; 4 * w], last);
     // A stable radix sort on the weight: ties keep their (deterministic) scan order.
     radsort::sort_by_key(&mut sorted, |e| e.0);
     Ok(Edges { width: w, pixels, sorted })
 }
 
-/// Row `y`'s edges to its right and to the row below, into `out` in scan order. Each
-/// distance is the square root of the squared differences summed over the channels in
-/// their order, accumulated plane by plane so that each loop runs along a row.
+/// Row `y`'s edges to its right and, but on the last row, to the row below, into `out`
+/// in scan order. Each distance is the square root of the squared differences summed
+/// over the channels in their order, accumulated plane by plane so that each loop runs
+/// along a row.
 fn row_edges(features: &PixelFeatures<'_>, y: usize, sums: &mut [f32], out: &mut [(f32, u32)]) {
     let w = features.width;
+    let has_below = y + 1 < features.height;
     sums.fill(0.0);
     let (right, rest) = sums.split_at_mut(w);
     let (down, rest) = rest.split_at_mut(w);
     let (down_right, down_left) = rest.split_at_mut(w);
     for &(plane, weight) in &features.planes {
         let here = &plane[y * w..(y + 1) * w];
-        let below = &plane[(y + 1) * w..(y + 2) * w];
         let square = |a: f32, b: f32| {
             let d = a * weight - b * weight;
             d * d
@@ -137,6 +138,10 @@ fn row_edges(features: &PixelFeatures<'_>, y: usize, sums: &mut [f32], out: &mut
         for ((s, &a), &b) in right.iter_mut().zip(here).zip(&here[1..]) {
             *s += square(a, b);
         }
+        if !has_below {
+            continue;
+        }
+        let below = &plane[(y + 1) * w..(y + 2) * w];
         for ((s, &a), &b) in down.iter_mut().zip(here).zip(below) {
             *s += square(a, b);
         }
@@ -157,6 +162,9 @@ fn row_edges(features: &PixelFeatures<'_>, y: usize, sums: &mut [f32], out: &mut
         if x + 1 < w {
             push(right[x], id);
         }
+        if !has_below {
+            continue;
+        }
         push(down[x], id + 1);
         if x + 1 < w {
             push(down_right[x], id + 2);
@@ -164,22 +172,6 @@ fn row_edges(features: &PixelFeatures<'_>, y: usize, sums: &mut [f32], out: &mut
         if x > 0 {
             push(down_left[x], id + 3);
         }
-    }
-}
-
-/// The last row's edges, each to its right neighbour.
-fn last_row_edges(features: &PixelFeatures<'_>, out: &mut [(f32, u32)]) {
-    let (w, y) = (features.width, features.height - 1);
-    let mut sums = vec![0.0f32; w.saturating_sub(1)];
-    for &(plane, weight) in &features.planes {
-        let here = &plane[y * w..(y + 1) * w];
-        for ((s, &a), &b) in sums.iter_mut().zip(here).zip(&here[1..]) {
-            let d = a * weight - b * weight;
-            *s += d * d;
-        }
-    }
-    for (x, (edge, sum)) in out.iter_mut().zip(sums).enumerate() {
-        *edge = (sum.sqrt(), (4 * (y * w + x)) as u32);
     }
 }
 

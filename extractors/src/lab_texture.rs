@@ -90,30 +90,38 @@ const LAB_UNIT: f32 = 50.0;
 const ENERGY_UNIT: f32 = 2.0;
 const CONTRAST_UNIT: f32 = 20.0;
 
-impl FeatureExtractor for LabTexture {
-    fn channels(&self) -> usize {
-        3 * self.config.colour_scales.len()
-            + 4 * self.config.texture_scales.len()
-            + usize::from(self.config.contrast_scale > 0.0)
-    }
-
-    fn extract(&self, image: &RgbImage) -> Result<FeatureMap> {
-        let (width, height) = (image.width() as usize, image.height() as usize);
-        let lab = rgb_to_lab(image);
+impl LabTexture {
+    /// The descriptor's groups of channels, in the map's channel order.
+    fn groups(&self) -> Vec<Group> {
         let config = &self.config;
         let mut groups: Vec<Group> = config.colour_scales.iter().map(|&s| Group::Colour(s)).collect();
         groups.extend(config.texture_scales.iter().map(|&s| Group::Texture(s)));
         if config.contrast_scale > 0.0 {
             groups.push(Group::Contrast(config.contrast_scale));
         }
+        groups
+    }
+}
+
+impl FeatureExtractor for LabTexture {
+    fn channels(&self) -> usize {
+        self.groups().into_iter().map(Group::channels).sum()
+    }
+
+    fn extract(&self, image: &RgbImage) -> Result<FeatureMap> {
+        let (width, height) = (image.width() as usize, image.height() as usize);
+        let lab = rgb_to_lab(image);
+        let config = &self.config;
+        let groups = self.groups();
         // The groups are independent, so they run in parallel, each into its own
         // channels of the map: the output order is the groups' order whatever the
         // scheduling.
         let pixels = width * height;
-        let mut data = vec![0.0f32; self.channels() * pixels];
+        let channels: usize = groups.iter().map(|g| g.channels()).sum();
+        let mut data = vec![0.0f32; channels * pixels];
         if pixels == 0 {
             // Nothing to smooth (and no plane to split the map into).
-            return FeatureMap::new(self.channels(), height, width, data);
+            return FeatureMap::new(channels, height, width, data);
         }
         let mut outputs = Vec::with_capacity(groups.len());
         let mut rest = data.as_mut_slice();
@@ -126,7 +134,7 @@ impl FeatureExtractor for LabTexture {
             .par_iter()
             .zip(outputs)
             .for_each(|(group, out)| group.write(&lab, width, height, config.energy_window, out));
-        FeatureMap::new(self.channels(), height, width, data)
+        FeatureMap::new(channels, height, width, data)
     }
 }
 

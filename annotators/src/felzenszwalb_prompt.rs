@@ -10,8 +10,8 @@ use imost_core::error::require_non_negative;
 use imost_core::{Annotator, ConfigError, FeatureMap, FootprintPrompts, Label, Mask, Result, RgbImage};
 
 use crate::felzenszwalb::{MultiScale, Segmentation};
-use crate::growth::{Growth, grow};
-use crate::prompt::{Candidates, Outside, has_positive, prompt_points, select};
+use crate::growth::{Growth, grow, prune};
+use crate::prompt::{Candidates, Outside, has_positive, pixel_of, prompt_points, select};
 
 /// `kind = "felzenszwalb_prompt"`.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -49,6 +49,12 @@ pub struct FelzenszwalbPromptConfig {
     /// Weight of lightness in that distance, so a shadow on the prompted material can
     /// join it. Default 0.5.
     pub grow_lightness_weight: f32,
+    /// Pruning before growth ([`crate::growth::prune`]): a selected segment of the
+    /// finest scale that holds no positive prompt is dropped when its mean lies further
+    /// than this distance (the growth's units and lightness weight) from every prompted
+    /// segment's, so a coarse candidate spanning the path and the ground beside it keeps
+    /// only what looks walked. 0 turns it off (the paper's selection). Default 0.
+    pub prune_distance: f32,
 }
 
 impl Default for FelzenszwalbPromptConfig {
@@ -63,6 +69,7 @@ impl Default for FelzenszwalbPromptConfig {
             outside: Outside::NotTraversable,
             grow_distance: 0.1,
             grow_lightness_weight: 0.5,
+            prune_distance: 0.0,
         }
     }
 }
@@ -93,6 +100,7 @@ impl AnnotatorConfig for FelzenszwalbPromptConfig {
         }
         require_non_negative("grow_distance", f64::from(self.grow_distance))?;
         require_non_negative("grow_lightness_weight", f64::from(self.grow_lightness_weight))?;
+        require_non_negative("prune_distance", f64::from(self.prune_distance))?;
         Ok(Box::new(FelzenszwalbPrompt { config: self.clone() }))
     }
 }
@@ -140,6 +148,9 @@ impl Annotator for FelzenszwalbPrompt {
             .min_by(|a, b| a.0.total_cmp(b.0))
             .map(|(_, segmentation)| segmentation)
         {
+            let prompted: Vec<usize> = points.iter().filter(|p| p.positive).filter_map(|p| pixel_of(p, w, h)).collect();
+            let pruning = Growth { distance: self.config.prune_distance, ..growth };
+            prune(&mut selected, labels, *count, &values.view(), &prompted, pruning);
             grow(&mut selected, labels, *count, &values.view(), growth);
         }
         self.config.outside.mask(w, h, &selected)
@@ -207,6 +218,27 @@ mod tests {
         );
         assert_eq!(mask.get(16, 20), Label::Traversable);
         assert!((0..10).all(|y| mask.get(16, y) == Label::NotTraversable));
+    }
+
+    #[test]
+    fn pruning_keeps_of_a_swallowing_coarse_segment_what_looks_walked() {
+        let image = two_region_image();
+        let features = FeatureMap::zeros(1, 24, 32);
+        let mut prompts = FootprintPrompts::empty(32, 24);
+        prompts.points.push(PromptPoint { x: 16.0, y: 20.0, positive: true });
+        // As above, the second scale swallows the image and growth is off.
+        let coarse = FelzenszwalbPromptConfig { scales: vec![0.5, 1000.0], grow_distance: 0.0, ..Default::default() };
+        let pruned = FelzenszwalbPromptConfig { prune_distance: 0.1, ..coarse.clone() };
+        let plain = annotator(coarse).annotate(&image, &features, &prompts).unwrap();
+        assert_eq!(plain.count(Label::Traversable), 32 * 24);
+        let mask = annotator(pruned).annotate(&image, &features, &prompts).unwrap();
+        let traversable = mask.count(Label::Traversable);
+        assert!(
+            (32 * 10..=32 * 14).contains(&traversable),
+            "the ground and at most the blurred boundary: {traversable}"
+        );
+        assert!((0..10).all(|y| (0..32).all(|x| mask.get(x, y) == Label::NotTraversable)), "the green is cleared");
+        assert!((14..24).all(|y| (0..32).all(|x| mask.get(x, y) == Label::Traversable)), "the ground stays");
     }
 
     /// A 64×48 plaza: sky above row 12, below it a checkerboard of 8×8 light and dark
@@ -286,6 +318,10 @@ mod tests {
         assert_eq!(
             key(FelzenszwalbPromptConfig { grow_lightness_weight: -1.0, ..Default::default() }),
             Some("grow_lightness_weight".into())
+        );
+        assert_eq!(
+            key(FelzenszwalbPromptConfig { prune_distance: f32::INFINITY, ..Default::default() }),
+            Some("prune_distance".into())
         );
         let mut prompts = FootprintPrompts::empty(32, 24);
         prompts.points.push(PromptPoint { x: 1.0, y: 1.0, positive: true });

@@ -172,7 +172,7 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 #[allow(unsafe_code)]
 fn main() {
     // SAFETY: first in `main`, before any other thread exists.
-    unsafe { imost::set_allocator_options() };
+    unsafe { imost::keep_freed_memory() };
     imost::ablation::register_font();
     let frames: usize = std::env::var("IMOST_BENCH_FRAMES").map_or(12, |v| v.parse().expect("a frame count"));
     let out = std::env::var_os("IMOST_BENCH_OUT")

@@ -29,38 +29,22 @@ include!(concat!(env!("OUT_DIR"), "/plugins.rs"));
 /// The configuration `imost demo` runs when none is given: `configs/imost-embedded.toml`.
 pub const DEFAULT_CONFIG: &str = include_str!("../configs/imost-embedded.toml");
 
-/// The binary's memory settings, each unless its environment variable is set:
-/// - **Freed memory kept** for reuse (`purge_delay` −1) instead of handed back to the
-///   kernel once free for 10 ms. A frame takes longer than that, so each frame's buffers
-///   came back as fresh pages the kernel zeroed: at 640×480 a fifth of the online loop.
-///   Kept, the loop ran at 9.4–11.2 frames/s against 7.4–8.9 at the same peak resident
-///   memory (docs/experiments/020). `MIMALLOC_PURGE_DELAY` wins.
-/// - **No transparent huge pages** (Linux, `prctl(PR_SET_THP_DISABLE)`): mimalloc asks
-///   for them on its memory (`madvise`) from before `main`, and where the kernel
-///   defragments on such a fault (`defrag` = `madvise`, a common default) each first
-///   touch of 2 MiB stalls on compaction: 10–14 s of system time in the online loop at
-///   640×480, against 1.5 s without (docs/experiments/024). `MIMALLOC_ALLOW_THP`, when
-///   set, leaves them to mimalloc and the kernel.
-///
+/// Has mimalloc keep freed memory for reuse instead of handing what stayed free for
+/// 10 ms back to the kernel (`purge_delay` off). A frame takes longer than that, so each
+/// frame's buffers came back as fresh pages the kernel zeroed: at 640×480 a fifth of the
+/// online loop. Kept, the loop ran at 9.4–11.2 frames/s against 7.4–8.9 at the same
+/// peak resident memory (docs/experiments/020). `MIMALLOC_PURGE_DELAY`, when set, wins.
 /// It matters where mimalloc is the global allocator, as in the `imost` binary.
 ///
 /// # Safety
 /// mimalloc's options are not thread safe: call this before any other thread exists.
 #[allow(unsafe_code)]
-pub unsafe fn set_allocator_options() {
+pub unsafe fn keep_freed_memory() {
     /// `mi_option_purge_delay`'s place in mimalloc 3's `mi_option_e`, which
     /// libmimalloc-sys does not name.
     const PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
     if std::env::var_os("MIMALLOC_PURGE_DELAY").is_none() {
         // SAFETY: the caller guarantees that no other thread exists.
         unsafe { libmimalloc_sys::mi_option_set(PURGE_DELAY, -1) };
-    }
-    // mimalloc's own `allow_thp` comes too late here: its first arena, reserved before
-    // `main`, already asked for huge pages. The process-wide flag covers every mapping.
-    #[cfg(target_os = "linux")]
-    if std::env::var_os("MIMALLOC_ALLOW_THP").is_none() {
-        // SAFETY: PR_SET_THP_DISABLE reads integer arguments only; a kernel without it
-        // refuses with EINVAL and nothing changes.
-        unsafe { libc::prctl(libc::PR_SET_THP_DISABLE, 1, 0, 0, 0) };
     }
 }

@@ -231,7 +231,7 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 #[allow(unsafe_code)]
 fn main() -> ExitCode {
     // SAFETY: first in `main`, before any other thread exists.
-    unsafe { imost::set_allocator_options() };
+    unsafe { imost::keep_freed_memory() };
     keep_candle_elementwise_ops_on_one_thread();
     match dispatch(Cli::parse().command) {
         Ok(()) => ExitCode::SUCCESS,

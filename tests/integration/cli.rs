@@ -3,7 +3,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::Path;
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Output};
 
 use imost::core::config::{Family, kinds};
 
@@ -193,55 +193,6 @@ fn the_binary_keeps_freed_memory_unless_the_environment_says_otherwise() {
     // The same work, purging at once as the environment asks: memory does go back.
     let asked = purged(&render("purged", Some("0")));
     assert_ne!(asked, "0", "MIMALLOC_PURGE_DELAY=0 was not obeyed, or the render freed nothing");
-}
-
-/// The largest `AnonHugePages` of a running process, polled from its smaps until it exits.
-#[cfg(target_os = "linux")]
-fn peak_huge_pages_kib(mut child: std::process::Child) -> (std::process::ExitStatus, u64) {
-    let rollup = format!("/proc/{}/smaps_rollup", child.id());
-    let mut peak = 0;
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            return (status, peak);
-        }
-        let text = std::fs::read_to_string(&rollup).unwrap_or_default();
-        let huge = text
-            .lines()
-            .find_map(|l| l.strip_prefix("AnonHugePages:"))
-            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok());
-        peak = peak.max(huge.unwrap_or(0));
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    }
-}
-
-#[cfg(target_os = "linux")]
-#[test]
-fn the_binary_takes_no_huge_pages_unless_the_environment_says_otherwise() {
-    let dir = tempfile::tempdir().unwrap();
-    let render = |out: &str, allow_thp: Option<&str>| {
-        let mut command = Command::new(env!("CARGO_BIN_EXE_imost"));
-        command.args(["sim", "five-scenes", "--frames-scale", "0.03", "--out"]).arg(dir.path().join(out));
-        command.env_remove("MIMALLOC_ALLOW_THP").stdout(Stdio::null()).stderr(Stdio::null());
-        if let Some(allow) = allow_thp {
-            command.env("MIMALLOC_ALLOW_THP", allow);
-        }
-        let (status, peak) = peak_huge_pages_kib(command.spawn().unwrap());
-        assert!(status.success(), "imost sim failed: {status}");
-        peak
-    };
-    // What mimalloc touched before `main` may sit on a huge page or two; nothing after.
-    const BEFORE_MAIN_KIB: u64 = 4096;
-    let left = render("left", None);
-    assert!(left <= BEFORE_MAIN_KIB, "the binary's memory got {left} KiB of transparent huge pages");
-    // The same work, mimalloc asking for huge pages as the environment lets it: where the
-    // kernel gives them at all (on request, this machine's `madvise`, or always), they appear.
-    let mode = std::fs::read_to_string("/sys/kernel/mm/transparent_hugepage/enabled").unwrap_or_default();
-    if mode.contains("[never]") || mode.is_empty() {
-        eprintln!("this kernel gives no huge pages ({:?}): only the binary's half is checked", mode.trim());
-    } else {
-        let asked = render("asked", Some("1"));
-        assert!(asked > 2 * BEFORE_MAIN_KIB, "MIMALLOC_ALLOW_THP=1 was not obeyed: {asked} KiB of huge pages");
-    }
 }
 
 fn write_config(dir: &Path, from: &str, edit: impl Fn(&str) -> String) -> String {

@@ -179,11 +179,11 @@ pub fn grow(selected: &mut [bool], labels: &[u32], count: usize, values: &PixelF
 /// Prunes `selected` to the prompted material: the selected pixels of a segment of
 /// `labels` that holds none of the `prompted` pixels are cleared when its mean
 /// descriptor lies further than `pruning.distance` from every prompted segment's (the
-/// distance and lightness weight of [`grow`]). A
-/// coarse candidate holding a footprint is written whole by FastSAM's rule, and on
-/// textured ground it may span the walked path and the cobbles beside it; its finest
-/// segments keep the border the segmentation found and drop what does not look walked.
-/// Returns the pixels cleared; a distance of 0 turns pruning off.
+/// distance and lightness weight of [`grow`]). FastSAM's rule writes a coarse candidate
+/// holding a footprint whole, and on textured ground it may span the walked path and
+/// the cobbles beside it; its finest segments keep the border the segmentation found and
+/// drop what does not look walked. Returns the pixels cleared; a distance of 0 turns
+/// pruning off.
 pub fn prune(
     selected: &mut [bool],
     labels: &[u32],

@@ -148,10 +148,11 @@ impl Annotator for FelzenszwalbPrompt {
             .min_by(|a, b| a.0.total_cmp(b.0))
             .map(|(_, segmentation)| segmentation)
         {
+            let view = values.view();
             let prompted: Vec<usize> = points.iter().filter(|p| p.positive).filter_map(|p| pixel_of(p, w, h)).collect();
             let pruning = Growth { distance: self.config.prune_distance, ..growth };
-            prune(&mut selected, labels, *count, &values.view(), &prompted, pruning);
-            grow(&mut selected, labels, *count, &values.view(), growth);
+            prune(&mut selected, labels, *count, &view, &prompted, pruning);
+            grow(&mut selected, labels, *count, &view, growth);
         }
         self.config.outside.mask(w, h, &selected)
     }
@@ -194,17 +195,21 @@ mod tests {
         assert_eq!(mask.count(Label::Unknown), 32 * 24, "no footprint, no opinion");
     }
 
-    #[test]
-    fn negative_prompts_undo_a_coarse_scale_that_swallows_the_image() {
-        let image = two_region_image();
-        let features = FeatureMap::zeros(1, 24, 32);
+    /// The two-region image with a footprint on the ground, and a config whose second
+    /// scale merges everything into one segment holding the footprint. Growth is off: the
+    /// blurred boundary slivers that segment leaves selected would count as selected
+    /// segments and grow the sky back (growth.rs's sources are the selection's segments,
+    /// not only those holding a prompt).
+    fn swallowed() -> (RgbImage, FeatureMap, FootprintPrompts, FelzenszwalbPromptConfig) {
         let mut prompts = FootprintPrompts::empty(32, 24);
         prompts.points.push(PromptPoint { x: 16.0, y: 20.0, positive: true });
-        // The second scale merges everything into one segment holding the footprint.
-        // Growth is off: the blurred boundary slivers that segment leaves selected would
-        // count as selected segments and grow the sky back (growth.rs's sources are the
-        // selection's segments, not only those holding a prompt).
         let coarse = FelzenszwalbPromptConfig { scales: vec![0.5, 1000.0], grow_distance: 0.0, ..Default::default() };
+        (two_region_image(), FeatureMap::zeros(1, 24, 32), prompts, coarse)
+    }
+
+    #[test]
+    fn negative_prompts_undo_a_coarse_scale_that_swallows_the_image() {
+        let (image, features, prompts, coarse) = swallowed();
         let plain = annotator(coarse.clone()).annotate(&image, &features, &prompts).unwrap();
         assert_eq!(plain.count(Label::Traversable), 32 * 24);
         // With negatives in the top rows, the fine top segment holds only negatives and,
@@ -222,12 +227,7 @@ mod tests {
 
     #[test]
     fn pruning_keeps_of_a_swallowing_coarse_segment_what_looks_walked() {
-        let image = two_region_image();
-        let features = FeatureMap::zeros(1, 24, 32);
-        let mut prompts = FootprintPrompts::empty(32, 24);
-        prompts.points.push(PromptPoint { x: 16.0, y: 20.0, positive: true });
-        // As above, the second scale swallows the image and growth is off.
-        let coarse = FelzenszwalbPromptConfig { scales: vec![0.5, 1000.0], grow_distance: 0.0, ..Default::default() };
+        let (image, features, prompts, coarse) = swallowed();
         let pruned = FelzenszwalbPromptConfig { prune_distance: 0.1, ..coarse.clone() };
         let plain = annotator(coarse).annotate(&image, &features, &prompts).unwrap();
         assert_eq!(plain.count(Label::Traversable), 32 * 24);

@@ -24,7 +24,7 @@ pub struct Metric {
 }
 
 /// The report's columns, in order.
-pub const METRICS: [Metric; 26] = [
+pub const METRICS: [Metric; 28] = [
     Metric { name: "auroc", header: "AUROC↑", decimals: 4, value: |r| r.overall.auroc },
     Metric { name: "beta", header: "β↓", decimals: 4, value: |r| r.overall.beta },
     Metric { name: "f1", header: "F1↑", decimals: 4, value: |r| r.overall.f1 },
@@ -83,6 +83,18 @@ pub const METRICS: [Metric; 26] = [
         header: "gated never-seen→trav↓",
         decimals: 4,
         value: |r| r.unknown.as_ref().and_then(|u| u.gated.as_ref()).and_then(|g| g.all),
+    },
+    Metric {
+        name: "ground_alone_traversable",
+        header: "ground alone→trav↑",
+        decimals: 4,
+        value: |r| r.one_class.as_ref().and_then(|o| o.ground.called_right),
+    },
+    Metric {
+        name: "obstacles_alone_not_traversable",
+        header: "obstacles alone→¬trav↑",
+        decimals: 4,
+        value: |r| r.one_class.as_ref().and_then(|o| o.obstacles.called_right),
     },
     Metric {
         name: "average_final_iou",
@@ -146,9 +158,18 @@ pub type SceneValues = Vec<(String, Option<f64>)>;
 
 /// The metrics reported over walks and compared pair by pair: `miou` and `auroc` are
 /// the selection rule's (a default moves on a real `miou` gain without a real AUROC
-/// loss), the rest the paper's and the confidence issue's.
-pub const OVER_WALKS: [&str; 7] =
-    ["average_final_iou", "miou", "auroc", "forgetting_iou", "iou", "annotation_iou", "never_seen_traversable"];
+/// loss), the rest the paper's, the confidence issue's and the one-class views'.
+pub const OVER_WALKS: [&str; 9] = [
+    "average_final_iou",
+    "miou",
+    "auroc",
+    "forgetting_iou",
+    "iou",
+    "annotation_iou",
+    "never_seen_traversable",
+    "ground_alone_traversable",
+    "obstacles_alone_not_traversable",
+];
 
 /// The ceiling the report measures every variant against, when the ablation runs it.
 pub const ORACLE_LABELS: &str = "oracle-labels";

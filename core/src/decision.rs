@@ -46,11 +46,31 @@ pub struct DecisionConfig {
     /// class in sight is not split in two. Default 0.2 and 0.8.
     pub lowest: f64,
     pub highest: f64,
+    /// Otsu splits whatever it is shown, so a view of ground alone loses its lower-scoring
+    /// part. When the class below Otsu's split averages at least this score, the learner
+    /// calls both of Otsu's classes traversable and the image is taken to show ground
+    /// alone: it keeps the fixed 0.5. Absent (the default): no such test.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ground_alone_above: Option<f64>,
+    /// The same for a view with no ground in it (a wall, the sky): when the class above
+    /// Otsu's split averages below this score, the image keeps the fixed 0.5. It must sit
+    /// below what the confidence gate leaves of a dim scene's ground, which Otsu's split is
+    /// there to find. Absent (the default): no such test.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub no_ground_below: Option<f64>,
 }
 
 impl Default for DecisionConfig {
     fn default() -> Self {
-        Self { threshold: ThresholdRule::Fixed, neighbours: 8, calibration_nodes: 64, lowest: 0.2, highest: 0.8 }
+        Self {
+            threshold: ThresholdRule::Fixed,
+            neighbours: 8,
+            calibration_nodes: 64,
+            lowest: 0.2,
+            highest: 0.8,
+            ground_alone_above: None,
+            no_ground_below: None,
+        }
     }
 }
 
@@ -61,6 +81,14 @@ impl DecisionConfig {
         for (key, value) in [("lowest", self.lowest), ("highest", self.highest)] {
             if !(value.is_finite() && value > 0.0 && value < 1.0) {
                 return Err(ConfigError::invalid(key, format!("must lie strictly between 0 and 1, found {value}")));
+            }
+        }
+        for (key, value) in [("ground_alone_above", self.ground_alone_above), ("no_ground_below", self.no_ground_below)]
+        {
+            if let Some(value) = value
+                && !(value.is_finite() && value > 0.0 && value <= 1.0)
+            {
+                return Err(ConfigError::invalid(key, format!("must lie in (0, 1], found {value}")));
             }
         }
         if self.lowest > self.highest {
@@ -75,6 +103,16 @@ impl DecisionConfig {
     /// `threshold` held within [`lowest`, `highest`].
     pub fn bounded(&self, threshold: f32) -> f32 {
         threshold.clamp(self.lowest as f32, self.highest as f32)
+    }
+
+    /// Otsu's threshold of an image's `values`, or `None` (the fixed 0.5) where a
+    /// one-class test ([`Self::ground_alone_above`], [`Self::no_ground_below`]) finds that
+    /// both of its classes are one.
+    pub fn otsu(&self, values: &[f32]) -> Option<f32> {
+        let split = otsu_split(values)?;
+        let ground_alone = self.ground_alone_above.is_some_and(|above| split.lower_mean >= above);
+        let no_ground = self.no_ground_below.is_some_and(|below| split.upper_mean < below);
+        (!(ground_alone || no_ground)).then_some(split.threshold)
     }
 }
 
@@ -119,9 +157,24 @@ pub fn best_split(pairs: &mut [(f32, bool)]) -> Option<f32> {
     Some(tied[tied.len() / 2])
 }
 
+/// Otsu's split of an image's scores.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OtsuSplit {
+    pub threshold: f32,
+    /// The mean scores of the values below and above the threshold (of their bins'
+    /// centres).
+    pub lower_mean: f64,
+    pub upper_mean: f64,
+}
+
 /// Otsu's threshold of `values` in [0, 1]: the split of a 256-bin histogram with the
 /// largest between-class variance. `None` when every value falls in one bin.
 pub fn otsu(values: &[f32]) -> Option<f32> {
+    otsu_split(values).map(|split| split.threshold)
+}
+
+/// [`otsu`]'s split with the mean of the class below it.
+pub fn otsu_split(values: &[f32]) -> Option<OtsuSplit> {
     const BINS: usize = 256;
     let mut histogram = [0u64; BINS];
     for &v in values.iter().filter(|v| v.is_finite()) {
@@ -134,7 +187,7 @@ pub fn otsu(values: &[f32]) -> Option<f32> {
     let centre = |bin: usize| (bin as f64 + 0.5) / BINS as f64;
     let sum_all: f64 = histogram.iter().enumerate().map(|(b, &c)| c as f64 * centre(b)).sum();
     let (mut below, mut sum_below) = (0.0f64, 0.0f64);
-    let (mut best, mut best_bin) = (-1.0f64, 0usize);
+    let (mut best, mut best_bin, mut means) = (-1.0f64, 0usize, (0.0f64, 0.0f64));
     for (bin, &count) in histogram.iter().enumerate().take(BINS - 1) {
         below += count as f64;
         sum_below += count as f64 * centre(bin);
@@ -144,10 +197,10 @@ pub fn otsu(values: &[f32]) -> Option<f32> {
         }
         let between = below * above * (sum_below / below - (sum_all - sum_below) / above).powi(2);
         if between > best {
-            (best, best_bin) = (between, bin);
+            (best, best_bin, means) = (between, bin, (sum_below / below, (sum_all - sum_below) / above));
         }
     }
-    Some((best_bin + 1) as f32 / BINS as f32)
+    Some(OtsuSplit { threshold: (best_bin + 1) as f32 / BINS as f32, lower_mean: means.0, upper_mean: means.1 })
 }
 
 /// The mean of the thresholds that have an answer; `None` when none has.
@@ -195,6 +248,44 @@ mod tests {
         assert_eq!(otsu(&[0.3; 10]), None);
         assert_eq!(mean_of(&[Some(0.2), None, Some(0.4)]), Some((0.2f32 + 0.4) / 2.0));
         assert_eq!(mean_of(&[None, None]), None);
+    }
+
+    #[test]
+    fn the_one_class_tests_keep_a_view_of_one_class_whole() {
+        let modes =
+            |low: f32, high: f32| -> Vec<f32> { (0..99).map(|i| if i % 3 == 0 { low } else { high }).collect() };
+        let plain = DecisionConfig::default();
+        let tested =
+            DecisionConfig { ground_alone_above: Some(0.5), no_ground_below: Some(0.3), ..DecisionConfig::default() };
+        // Two modes of ground (0.6 and 0.95): Otsu splits them; the test sees that the
+        // learner calls the lower one traversable too and keeps the fixed 0.5.
+        let ground = modes(0.6, 0.95);
+        let split = otsu_split(&ground).unwrap();
+        assert!(split.threshold > 0.6 && split.threshold <= 0.95, "{split:?}");
+        assert!((split.lower_mean - 0.6).abs() < 1.0 / 256.0 && (split.upper_mean - 0.95).abs() < 1.0 / 256.0);
+        assert_eq!(plain.otsu(&ground), Some(split.threshold));
+        assert_eq!(tested.otsu(&ground), None);
+        // A wall and the sky (0.02 and 0.2): nothing the learner calls ground.
+        let wall = modes(0.02, 0.2);
+        assert!(plain.otsu(&wall).is_some());
+        assert_eq!(tested.otsu(&wall), None);
+        // Ground and sky, the ground bright or dimmed by the gate: Otsu's split stands.
+        for (sky, ground) in [(0.05, 0.7), (0.05, 0.4)] {
+            let both = modes(sky, ground);
+            assert_eq!(tested.otsu(&both), otsu(&both));
+            assert!(tested.otsu(&both).is_some());
+        }
+        for bad in [0.0, 1.5, f64::NAN] {
+            for key in ["ground_alone_above", "no_ground_below"] {
+                let mut config = DecisionConfig::default();
+                *(if key == "ground_alone_above" {
+                    &mut config.ground_alone_above
+                } else {
+                    &mut config.no_ground_below
+                }) = Some(bad);
+                assert!(config.validate().unwrap_err().to_string().contains(key), "{key} {bad}");
+            }
+        }
     }
 
     #[test]

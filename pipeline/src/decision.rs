@@ -8,7 +8,7 @@
 //! it calls traversable at 0.5 (its highest-scoring twentieth when it calls none).
 
 use imost_core::confidence::{Calibration, Ramp};
-use imost_core::decision::{DecisionConfig, ThresholdRule, best_split, mean_of, otsu, recentre};
+use imost_core::decision::{DecisionConfig, ThresholdRule, best_split, mean_of, recentre};
 use imost_core::metrics::DECISION_THRESHOLD;
 use imost_core::{FeatureMap, Label, Learner, Mask, Memory, NodeStats, Result, ScoreMap};
 use imost_memories::divergence::{Gaussian, Reduction, symmetric_kl};
@@ -68,6 +68,7 @@ impl SceneDecision {
         plain: ScoreMap,
         gated: Option<ScoreMap>,
     ) -> Result<(ScoreMap, Option<ScoreMap>)> {
+        let otsu = |values: &[f32]| self.config.otsu(values);
         let thresholds = match self.config.threshold {
             ThresholdRule::Fixed => return Ok((plain, gated)),
             ThresholdRule::Otsu => (otsu(plain.values()), gated.as_ref().and_then(|g| otsu(g.values()))),

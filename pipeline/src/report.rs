@@ -158,9 +158,34 @@ pub struct RunReport {
     /// What the run makes of what no train frame showed, when the walk has probe frames.
     #[serde(default)]
     pub unknown: Option<UnknownReport>,
+    /// One-class views of the test frames, when the walk has them.
+    #[serde(default)]
+    pub one_class: Option<OneClassReport>,
     /// The `--look-at` pictures, in the order given.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub look_at: Vec<LookAtReport>,
+}
+
+/// One-class views (ledger 027): bands of the test frames whose truth is one class alone,
+/// at least a quarter of the frame high, cut out and predicted as images of their own (a
+/// camera tilted to the ground, or facing a wall).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct OneClassReport {
+    /// The bands at the frames' bottoms that hold traversable ground alone.
+    pub ground: OneClassShare,
+    /// The bands at the frames' tops that hold nothing traversable.
+    pub obstacles: OneClassShare,
+}
+
+/// One kind of one-class view.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct OneClassShare {
+    pub views: usize,
+    pub pixels: u64,
+    /// The share of their pixels the reported map calls their own class; `None` without
+    /// views. Read beside the test frames' mIoU: calling everything one class scores 1
+    /// on one kind of view and 0 on the other.
+    pub called_right: Option<f64>,
 }
 
 /// One unlabelled `--look-at` picture as the trained run sees it (drawn in
@@ -331,6 +356,17 @@ impl RunReport {
                 unknown.pixels_in_visited_scenes + unknown.pixels_in_unvisited_scenes,
                 shares(&unknown.ungated),
                 unknown.gated.as_ref().map_or_else(|| "-".to_owned(), shares)
+            );
+        }
+        if let Some(one_class) = &self.one_class {
+            let f = |v: Option<f64>| v.map_or_else(|| "-".to_owned(), |v| format!("{v:.3}"));
+            let _ = writeln!(
+                out,
+                "one-class views: ground alone ({} views) called traversable {}; obstacles alone ({} views) called not traversable {}",
+                one_class.ground.views,
+                f(one_class.ground.called_right),
+                one_class.obstacles.views,
+                f(one_class.obstacles.called_right)
             );
         }
         if let Some(check) = &self.self_check {

@@ -30,8 +30,8 @@ use crate::checkpoint::{self};
 use crate::decision::SceneDecision;
 use crate::overlay::write_overlay;
 use crate::report::{
-    AnnotationCounts, ConfidenceReport, LookAtReport, MemoryReport, RunReport, SceneMetrics, SelfCheck, SelfCheckScene,
-    StreamReport, UnknownReport, UnknownShares, write_atomically,
+    AnnotationCounts, ConfidenceReport, LookAtReport, MemoryReport, OneClassReport, OneClassShare, RunReport,
+    SceneMetrics, SelfCheck, SelfCheckScene, StreamReport, UnknownReport, UnknownShares, write_atomically,
 };
 use crate::resolution::Sizes;
 use crate::session::{Incoming, Learning, Position, Session, SessionOptions};
@@ -91,6 +91,7 @@ pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result
     let (overall, per_scene, confidence) =
         evaluate(config, walk, &components, calibration, decision, &test_set, options, last)?;
     let unknown = probe(config, walk, &components, calibration, decision, options)?;
+    let one_class = one_class_views(config, walk, &components, calibration, decision, &test_set)?;
     let look_at = look_at(config, &pictures, &components, calibration, decision, options)?;
     let self_check = if self_checking(config, &test_set) {
         Some(self_check(config, walk, &components, calibration, decision)?)
@@ -130,6 +131,7 @@ pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result
         self_check,
         confidence,
         unknown,
+        one_class,
         look_at,
     };
     report.write_json(&options.out.join("metrics.json"))?;
@@ -952,6 +954,93 @@ fn probe(
         ungated_metrics: plain_metrics.finish(),
         gated_metrics: calibration.is_some().then(|| gated_metrics.finish()),
     }))
+}
+
+/// The shortest band a one-class view is cut from, as a share of the frame's height.
+const ONE_CLASS_MIN_SHARE: f64 = 0.25;
+
+/// How many rows, counted from the bottom (`from_bottom`) or the top of `truth`, hold
+/// nothing but `label`.
+fn band_of(truth: &Mask, label: Label, from_bottom: bool) -> usize {
+    let (w, h) = (truth.width(), truth.height());
+    let row_is = |y: usize| truth.labels()[y * w..(y + 1) * w].iter().all(|l| *l == label);
+    if from_bottom {
+        (0..h).rev().take_while(|&y| row_is(y)).count()
+    } else {
+        (0..h).take_while(|&y| row_is(y)).count()
+    }
+}
+
+/// One-class views (ledger 027): from every test frame, the band at its bottom that holds
+/// traversable ground alone and the band at its top that holds nothing traversable, each
+/// at least a quarter of the frame high, cut out and predicted as images of their own,
+/// as a camera tilted to the ground or facing a wall sees them. A per-image threshold
+/// that splits whatever it is shown calls part of such a view the other class.
+fn one_class_views(
+    config: &PipelineConfig,
+    walk: &Walk,
+    components: &Components,
+    calibration: Option<Calibration>,
+    decision: Option<&SceneDecision>,
+    test_set: &TestSet,
+) -> Result<Option<OneClassReport>> {
+    if test_set.frames.is_empty() {
+        return Ok(None);
+    }
+    let gate = calibration.map(|c| Gate::of(c, config));
+    let predictor = predictor(components, decision, config.resolution);
+    let (mut ground, mut obstacles) = (OneClassCounts::default(), OneClassCounts::default());
+    for test in &test_set.frames {
+        let (w, h) = (test.truth.width(), test.truth.height());
+        let shortest = ((h as f64 * ONE_CLASS_MIN_SHARE).ceil() as usize).max(1);
+        let bands = [
+            (band_of(&test.truth, Label::Traversable, true), true),
+            (band_of(&test.truth, Label::NotTraversable, false), false),
+        ];
+        let mut image = None;
+        for (rows, is_ground) in bands.into_iter().filter(|(rows, _)| *rows >= shortest) {
+            let image = match &image {
+                Some(image) => image,
+                None => image.insert(walk.load_image(test.frame)?),
+            };
+            if image.width() as usize != w || image.height() as usize != h {
+                return Err(Error::InvalidInput(format!(
+                    "frame {}: image {}×{} but mask {w}×{h}",
+                    test.frame.index,
+                    image.width(),
+                    image.height()
+                )));
+            }
+            let top = if is_ground { h - rows } else { 0 };
+            let view = image::imageops::crop_imm(image, 0, top as u32, w as u32, rows as u32).to_image();
+            let maps = image_maps(predictor, &view, gate)?;
+            let values = maps.reported(config.confidence.gate).values();
+            let right = values.iter().filter(|&&v| (v >= DECISION_THRESHOLD) == is_ground).count();
+            let counts = if is_ground { &mut ground } else { &mut obstacles };
+            counts.views += 1;
+            counts.pixels += values.len() as u64;
+            counts.right += right as u64;
+        }
+    }
+    Ok(Some(OneClassReport { ground: ground.share(), obstacles: obstacles.share() }))
+}
+
+/// One kind of one-class view: how many, their pixels, and how many the map calls right.
+#[derive(Default)]
+struct OneClassCounts {
+    views: usize,
+    pixels: u64,
+    right: u64,
+}
+
+impl OneClassCounts {
+    fn share(&self) -> OneClassShare {
+        OneClassShare {
+            views: self.views,
+            pixels: self.pixels,
+            called_right: (self.pixels > 0).then(|| self.right as f64 / self.pixels as f64),
+        }
+    }
 }
 
 /// The `--look-at` pictures, decoded and brought to the walk's camera size (scaled to

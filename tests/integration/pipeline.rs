@@ -266,6 +266,40 @@ fn probe_frames_score_what_no_train_frame_showed_and_leave_the_test_metrics_alon
     assert!(probe_overlays > 0, "the unvisited scene's probes are drawn");
 }
 
+/// One-class views (ledger 027): bands of the test frames that hold ground alone or no
+/// ground are predicted as images of their own. Otsu's split of every image calls part of
+/// a view of ground alone not traversable, where the fixed 0.5 does not; the one-class
+/// tests keep such views at the fixed 0.5, and neither the views nor the tests change
+/// anything the learner sees.
+#[test]
+fn one_class_views_show_what_splitting_every_image_costs_and_the_tests_win_it_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let walk_dir = dir.path().join("walk");
+    imost::sim::builtin_walk("five-scenes").unwrap().scaled(160, 120, 0.2).render(&walk_dir, None).unwrap();
+    let walk = Walk::open(&walk_dir).unwrap();
+    let shipped = std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap();
+    let run_as = |name: &str, decision: &str| {
+        let text = shipped.replace("threshold = \"otsu\"", decision);
+        let config = PipelineConfig::from_toml(&text, name).unwrap();
+        run(&config, &walk, &RunOptions::quiet(dir.path().join(name))).unwrap().without_timing()
+    };
+    let fixed = run_as("fixed", "threshold = \"fixed\"");
+    let otsu = run_as("otsu", "threshold = \"otsu\"");
+    let tested = run_as("tested", "threshold = \"otsu\"\nground_alone_above = 0.5\nno_ground_below = 0.3");
+    let views = |report: &imost::pipeline::report::RunReport| report.one_class.expect("the walk has test frames");
+    let (at_half, split, kept) = (views(&fixed), views(&otsu), views(&tested));
+    assert!(split.ground.views > 0 && split.obstacles.views > 0, "{split:?}");
+    assert_eq!((at_half.ground.pixels, kept.ground.pixels), (split.ground.pixels, split.ground.pixels));
+    let share = |s: imost::pipeline::report::OneClassShare| s.called_right.unwrap();
+    eprintln!("ground alone: 0.5 {at_half:?}\nOtsu {split:?}\ntested {kept:?}");
+    assert!(share(split.ground) + 0.03 < share(at_half.ground), "Otsu splits views of ground alone");
+    assert!(share(kept.ground) > share(split.ground) + 0.03, "the test keeps them whole");
+    assert!(share(kept.obstacles) >= share(split.obstacles));
+    for report in [&otsu, &tested] {
+        assert_eq!((&report.stream, &report.memory), (&fixed.stream, &fixed.memory), "the decision is not learnt");
+    }
+}
+
 #[test]
 fn the_accuracy_matrix_can_be_turned_off() {
     let dir = tempfile::tempdir().unwrap();

@@ -168,6 +168,23 @@ pub fn save(
     Ok(())
 }
 
+/// Drops the checkpoint of a finished run in `out`. Each folder `load` reads is first
+/// renamed out of its reach, so a kill while the files go leaves no half-removed
+/// checkpoint for `--resume` to refuse, only a folder `load` never reads.
+pub fn discard(out: &Path) -> Result<()> {
+    let discarded = out.join("checkpoint.discarded");
+    for dir in [folder(out), out.join("checkpoint.old")] {
+        if discarded.exists() {
+            fs::remove_dir_all(&discarded).map_err(|e| Error::io(&discarded, e))?;
+        }
+        if dir.exists() {
+            fs::rename(&dir, &discarded).map_err(|e| Error::io(&dir, e))?;
+            fs::remove_dir_all(&discarded).map_err(|e| Error::io(&discarded, e))?;
+        }
+    }
+    Ok(())
+}
+
 /// Restores the checkpoint in `out` into `memory` and `learner`, returning the stream
 /// state and the annotation pixels. `Ok(None)` when there is none. A checkpoint that is
 /// corrupt, of another format, or of another config or walk is refused with an error

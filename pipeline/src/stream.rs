@@ -87,6 +87,10 @@ pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result
     let calibration = calibrate(config, components.memory.as_ref(), components.learner.as_ref())?;
     let decision = decide(config, components.memory.as_ref(), components.learner.as_ref(), calibration)?;
     let decision = decision.as_ref();
+    // What was learnt is saved before the evaluation, so a failure there loses none of it.
+    let weights = options.out.join("learner.safetensors");
+    components.learner.save(&weights)?;
+    crate::predict::PredictorState { config: config.name.clone(), calibration }.write(&options.out)?;
     let last = walk.train_frames().enumerate().last();
     let (overall, per_scene, confidence) =
         evaluate(config, walk, &components, calibration, decision, &test_set, options, last)?;
@@ -110,9 +114,6 @@ pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result
         }
         ContinualMetrics::new(stages, ends, test_set.scenes.clone(), &rows)
     });
-    let weights = options.out.join("learner.safetensors");
-    components.learner.save(&weights)?;
-    crate::predict::PredictorState { config: config.name.clone(), calibration }.write(&options.out)?;
     let report = RunReport {
         config: config.name.clone(),
         walk: walk.meta.name.clone(),
@@ -139,9 +140,8 @@ pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result
         with_log(log, |log| log.finish())?;
     }
     // The run is complete: its checkpoint would only redo the end of it.
-    let checkpoint = checkpoint::folder(&options.out);
-    if options.checkpoint_every.is_some() && checkpoint.exists() {
-        fs::remove_dir_all(&checkpoint).map_err(|e| Error::io(&checkpoint, e))?;
+    if options.checkpoint_every.is_some() {
+        checkpoint::discard(&options.out)?;
     }
     Ok(report)
 }

@@ -149,3 +149,21 @@ fn corrupt_and_mismatched_checkpoints_are_refused_and_kept() {
     let output = run_command(&config, &walk, &out, &["--checkpoint-every", "5", "--resume"]).output().unwrap();
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
 }
+
+/// A finished run's checkpoint goes by a rename first: what a kill during the removal
+/// leaves is a folder `--resume` never reads, not a checkpoint missing some of its files
+/// (which `--resume` would refuse).
+#[test]
+fn a_finished_run_drops_every_checkpoint_folder_and_what_an_earlier_kill_left() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path();
+    for name in ["checkpoint", "checkpoint.old", "checkpoint.discarded"] {
+        std::fs::create_dir_all(out.join(name)).unwrap();
+        std::fs::write(out.join(name).join("state.json"), b"{}").unwrap();
+    }
+    imost::pipeline::checkpoint::discard(out).unwrap();
+    for name in ["checkpoint", "checkpoint.old", "checkpoint.discarded"] {
+        assert!(!out.join(name).exists(), "{name}");
+    }
+    imost::pipeline::checkpoint::discard(out).unwrap();
+}

@@ -173,7 +173,7 @@ pub fn otsu(values: &[f32]) -> Option<f32> {
     otsu_split(values).map(|split| split.threshold)
 }
 
-/// [`otsu`]'s split with the mean of the class below it.
+/// [`otsu`]'s split with the mean score of each of its two classes.
 pub fn otsu_split(values: &[f32]) -> Option<OtsuSplit> {
     const BINS: usize = 256;
     let mut histogram = [0u64; BINS];

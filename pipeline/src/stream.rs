@@ -997,20 +997,14 @@ fn one_class_views(
             (band_of(&test.truth, Label::Traversable, true), true),
             (band_of(&test.truth, Label::NotTraversable, false), false),
         ];
+        // Loaded once, and only for a frame with a band; the walk holds image and mask to
+        // its camera's size.
         let mut image = None;
         for (rows, is_ground) in bands.into_iter().filter(|(rows, _)| *rows >= shortest) {
             let image = match &image {
                 Some(image) => image,
                 None => image.insert(walk.load_image(test.frame)?),
             };
-            if image.width() as usize != w || image.height() as usize != h {
-                return Err(Error::InvalidInput(format!(
-                    "frame {}: image {}×{} but mask {w}×{h}",
-                    test.frame.index,
-                    image.width(),
-                    image.height()
-                )));
-            }
             let top = if is_ground { h - rows } else { 0 };
             let view = image::imageops::crop_imm(image, 0, top as u32, w as u32, rows as u32).to_image();
             let maps = image_maps(predictor, &view, gate)?;

@@ -7,16 +7,27 @@ use std::path::{Path, PathBuf};
 // The plugin crates must be linked into every test binary for their registrations.
 use imost as _;
 
-/// Renders the five-scene walk at 80×60 with a tenth of its frames (82 train, 2 test
-/// per scene) into `dir`.
-pub fn tiny_walk(dir: &Path) -> PathBuf {
+/// Renders the five-scene walk at `width`×`height` with `frames_scale` of its frames into
+/// `dir/walk`.
+pub fn five_scenes(dir: &Path, width: u32, height: u32, frames_scale: f64) -> PathBuf {
     let walk = dir.join("walk");
     imost::sim::builtin_walk("five-scenes")
         .expect("the built-in walk resolves")
-        .scaled(80, 60, 0.1)
+        .scaled(width, height, frames_scale)
         .render(&walk, None)
-        .expect("the tiny walk renders");
+        .expect("the five-scene walk renders");
     walk
+}
+
+/// [`five_scenes`] rendered and opened.
+pub fn five_scenes_walk(dir: &Path, width: u32, height: u32, frames_scale: f64) -> imost::core::walk::Walk {
+    imost::core::walk::Walk::open(&five_scenes(dir, width, height, frames_scale)).expect("the rendered walk opens")
+}
+
+/// Renders the five-scene walk at 80×60 with a tenth of its frames (82 train, 2 test
+/// per scene) into `dir`.
+pub fn tiny_walk(dir: &Path) -> PathBuf {
+    five_scenes(dir, 80, 60, 0.1)
 }
 
 /// Renders `test-1` of the walk families at 80×60 with a tenth of its frames, probe

@@ -6,7 +6,7 @@ use imost::core::config::{Family, PipelineConfig, kinds, plugins};
 use imost::core::walk::Walk;
 use imost::pipeline::{RunOptions, run};
 
-use crate::common::{repo_file, tiny_family_walk, tiny_walk};
+use crate::common::{five_scenes_walk, repo_file, tiny_family_walk, tiny_walk};
 
 fn load(relative: &str) -> PipelineConfig {
     PipelineConfig::from_file(&repo_file(relative)).expect("shipped configs parse")
@@ -274,9 +274,7 @@ fn probe_frames_score_what_no_train_frame_showed_and_leave_the_test_metrics_alon
 #[test]
 fn one_class_views_show_what_splitting_every_image_costs_and_the_tests_win_it_back() {
     let dir = tempfile::tempdir().unwrap();
-    let walk_dir = dir.path().join("walk");
-    imost::sim::builtin_walk("five-scenes").unwrap().scaled(160, 120, 0.2).render(&walk_dir, None).unwrap();
-    let walk = Walk::open(&walk_dir).unwrap();
+    let walk = five_scenes_walk(dir.path(), 160, 120, 0.2);
     let shipped = std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap();
     let run_as = |name: &str, decision: &str| {
         let text = shipped.replace("threshold = \"otsu\"", decision);
@@ -343,9 +341,7 @@ fn below_the_floor(
 #[test]
 fn the_embedded_default_sees_both_classes_on_the_demo_walk() {
     let dir = tempfile::tempdir().unwrap();
-    let walk_dir = dir.path().join("walk");
-    imost::sim::builtin_walk("five-scenes").unwrap().scaled(320, 240, 0.2).render(&walk_dir, None).unwrap();
-    let walk = Walk::open(&walk_dir).unwrap();
+    let walk = five_scenes_walk(dir.path(), 320, 240, 0.2);
     let config = load("configs/imost-embedded.toml");
     assert_eq!(config.name, "imost-embedded");
     if let Some(failure) = below_the_floor(&config, &walk, dir.path(), 0.25, 0.5) {
@@ -360,9 +356,7 @@ fn the_embedded_default_sees_both_classes_on_the_demo_walk() {
 #[test]
 fn every_shipped_variant_clears_the_floor_on_the_demo_walk() {
     let dir = tempfile::tempdir().unwrap();
-    let walk_dir = dir.path().join("walk");
-    imost::sim::builtin_walk("five-scenes").unwrap().scaled(160, 120, 0.2).render(&walk_dir, None).unwrap();
-    let walk = Walk::open(&walk_dir).unwrap();
+    let walk = five_scenes_walk(dir.path(), 160, 120, 0.2);
     let mut configs: Vec<std::path::PathBuf> = std::fs::read_dir(repo_file("configs"))
         .unwrap()
         .map(|e| e.unwrap().path())

@@ -3,11 +3,10 @@
 //! prediction is exactly the working-size prediction upsampled.
 
 use imost::core::config::PipelineConfig;
-use imost::core::walk::Walk;
 use imost::imaging::resize::{area_image, resize_plane};
 use imost::pipeline::{LivePredictor, RunOptions, run};
 
-use crate::common::repo_file;
+use crate::common::{five_scenes_walk, repo_file};
 
 fn default_at(working_width: &str) -> PipelineConfig {
     let text = std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap();
@@ -18,9 +17,7 @@ fn default_at(working_width: &str) -> PipelineConfig {
 #[test]
 fn a_wide_walk_is_worked_at_the_working_width_and_predicted_at_its_own() {
     let dir = tempfile::tempdir().unwrap();
-    let walk_dir = dir.path().join("walk");
-    imost::sim::builtin_walk("five-scenes").unwrap().scaled(160, 120, 0.1).render(&walk_dir, None).unwrap();
-    let walk = Walk::open(&walk_dir).unwrap();
+    let walk = five_scenes_walk(dir.path(), 160, 120, 0.1);
     let (halved, native) = (default_at("80"), default_at("\"input\""));
 
     let out = dir.path().join("halved");
@@ -68,9 +65,7 @@ fn a_wide_walk_is_worked_at_the_working_width_and_predicted_at_its_own() {
 #[test]
 fn an_annotator_worked_smaller_sees_the_same_ground_and_one_no_smaller_changes_nothing() {
     let dir = tempfile::tempdir().unwrap();
-    let walk_dir = dir.path().join("walk");
-    imost::sim::builtin_walk("five-scenes").unwrap().scaled(160, 120, 0.1).render(&walk_dir, None).unwrap();
-    let walk = Walk::open(&walk_dir).unwrap();
+    let walk = five_scenes_walk(dir.path(), 160, 120, 0.1);
     let text = std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap();
     let at = |annotate_width: &str| {
         let text = format!("{text}\n[resolution]\nannotate_width = {annotate_width}\n");

@@ -163,7 +163,7 @@ fn every_absurd_config_is_refused_naming_its_key() {
         ),
         ("NaN learning rate", base.replace("learning_rate = 0.005", "learning_rate = nan"), "`learner.learning_rate`"),
         ("zero steps per batch", base.replace("batch_nodes = 8", "batch_nodes = 0"), "`online.batch_nodes`"),
-        ("negative d_max", base.replace("d_max_m = 3.0", "d_max_m = -3.0"), "`online.d_max_m`"),
+        ("negative d_max", base.replace("d_max_m = 5.0", "d_max_m = -5.0"), "`online.d_max_m`"),
         ("unknown key", base.replace("capacity = 20", "capacity = 20\ncapactiy = 3"), "unknown field `capactiy`"),
         ("unknown kind", base.replace("kind = \"idm\"", "kind = \"lru\""), "`memory.kind`"),
         ("not TOML", "seed = [".to_owned(), "absurd.toml"),

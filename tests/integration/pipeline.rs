@@ -170,12 +170,12 @@ fn the_confidence_map_knows_the_ground_it_walked_on_and_can_gate_the_prediction(
     let walk = Walk::open(&tiny_walk(dir.path())).unwrap();
     let shipped = std::fs::read_to_string(repo_file("configs/imost-footprint.toml")).unwrap();
     let parsed = PipelineConfig::from_toml(&shipped, "imost-footprint.toml").unwrap().confidence;
-    assert!(parsed.gate && parsed.start == 4.0, "the shipped IMOST variants gate: {parsed:?}");
+    assert!(parsed.gate && parsed.start == 3.0, "the shipped IMOST variants gate: {parsed:?}");
     // WVN's ramp (start 0), which gates hard enough to show on a tiny walk.
     let ramp = |gate: bool| format!("[confidence]\ngate = {gate}\nstart = 0.0\n");
     // The fixed 0.5, so that what is compared is the gate alone (each map's own threshold
     // would move with it).
-    let text = shipped.replace("[confidence]\ngate = true\nstart = 4.0\n", "").replace("threshold = \"otsu\"", "");
+    let text = shipped.replace("[confidence]\ngate = true\nstart = 3.0\n", "").replace("threshold = \"otsu\"", "");
     let run_as = |extra: &str, name: &str| {
         let config = PipelineConfig::from_toml(&format!("{text}\n{extra}"), name).unwrap();
         run(&config, &walk, &RunOptions::quiet(dir.path().join(name))).unwrap().without_timing()
@@ -572,7 +572,7 @@ fn config_errors_name_the_key() {
         error(&|t| t.replace("learning_rate = 1e-3", "learning_rate = -0.1"))
             .contains("`learner.learning_rate`: must be a positive number")
     );
-    assert!(error(&|t| t.replace("d_max_m = 3.0", "d_max_m = 0.0")).contains("`online.d_max_m`"));
+    assert!(error(&|t| t.replace("d_max_m = 5.0", "d_max_m = 0.0")).contains("`online.d_max_m`"));
     assert!(error(&|t| t.replace("seed = 0", "sede = 0")).contains("unknown field `sede`"));
     assert!(error(&|t| t.replace("[memory]", "[memory")).contains("x.toml"));
 }

@@ -173,13 +173,15 @@ pub fn save(
 /// checkpoint for `--resume` to refuse, only a folder `load` never reads.
 pub fn discard(out: &Path) -> Result<()> {
     let discarded = out.join("checkpoint.discarded");
+    let remove = || fs::remove_dir_all(&discarded).map_err(|e| Error::io(&discarded, e));
+    // What an earlier kill left here.
+    if discarded.exists() {
+        remove()?;
+    }
     for dir in [folder(out), out.join("checkpoint.old")] {
-        if discarded.exists() {
-            fs::remove_dir_all(&discarded).map_err(|e| Error::io(&discarded, e))?;
-        }
         if dir.exists() {
             fs::rename(&dir, &discarded).map_err(|e| Error::io(&dir, e))?;
-            fs::remove_dir_all(&discarded).map_err(|e| Error::io(&discarded, e))?;
+            remove()?;
         }
     }
     Ok(())

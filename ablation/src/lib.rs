@@ -15,6 +15,9 @@
 //! builtin = "five-scenes"        # or path = "walks/mine", or family = "test"
 //! [[variant]]
 //! config = "../configs/imost-embedded.toml"
+//! [[variant]]                    # the same config with keys changed: a candidate
+//! config = "../configs/imost-embedded.toml"
+//! set = { name = "working-640", "resolution.working_width" = 640 }
 //! [[sweep]]
 //! variant = "imost-embedded"
 //! key = "memory.lambda"
@@ -127,13 +130,20 @@ fn default_sensor_seeds() -> Vec<u32> {
     vec![0]
 }
 
-/// One variant: a pipeline config file, relative to the ablation file.
+/// One variant: a pipeline config file, relative to the ablation file, with keys
+/// changed.
 #[derive(Debug, Clone, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct VariantEntry {
     pub config: PathBuf,
-    /// Its name in the report. Default: the config's `name`.
+    /// Its name in the report. Default: the resolved config's `name`.
     pub label: Option<String>,
+    /// Keys of the config to change, as a sweep's (`"memory.lambda" = 2.0`, or nested:
+    /// `memory = { lambda = 2.0 }`): every value that is not a table replaces the
+    /// config's at its key, tables are merged key by key. A candidate is the shipped
+    /// config and what it changes, so it cannot drift from the config it departs from.
+    #[serde(default)]
+    pub set: toml::Table,
 }
 
 /// One key of one variant over a list of values (each value × every seed is a run).
@@ -299,11 +309,22 @@ pub fn plan(config: &AblationConfig, ablation_dir: &Path, out: &Path) -> Result<
         let path = ablation_dir.join(&variant.config);
         let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
         let origin = path.display().to_string();
-        let base: toml::Table = text
+        let mut base: toml::Table = text
             .parse()
             .map_err(|e: toml::de::Error| ConfigError::invalid("", e.to_string().trim_end()).from_origin(&origin))?;
         let parsed = PipelineConfig::from_toml(&text, &origin)?;
-        let label = variant.label.clone().unwrap_or_else(|| parsed.name.clone());
+        let mut changed = Vec::new();
+        leaves(&variant.set, "", &mut changed);
+        for (key, value) in changed {
+            set_key(&mut base, &key, value).map_err(|message| {
+                Error::InvalidInput(format!("`set` of the variant of {origin}: key `{key}`: {message}"))
+            })?;
+        }
+        let name = match base.get("name") {
+            Some(toml::Value::String(name)) => name.clone(),
+            _ => parsed.name.clone(),
+        };
+        let label = variant.label.clone().unwrap_or(name);
         if labels.contains(&label) {
             return Err(Error::InvalidInput(format!("two variants are labelled `{label}`; give one a `label`")));
         }
@@ -389,6 +410,17 @@ fn set_key(table: &mut toml::Table, key: &str, value: toml::Value) -> std::resul
     }
     current.insert(last.to_owned(), value);
     Ok(())
+}
+
+/// Every value of `table` that is not a table, under its dotted key (`prefix` first).
+fn leaves(table: &toml::Table, prefix: &str, out: &mut Vec<(String, toml::Value)>) {
+    for (key, value) in table {
+        let key = if prefix.is_empty() { key.clone() } else { format!("{prefix}.{key}") };
+        match value {
+            toml::Value::Table(inner) => leaves(inner, &key, out),
+            value => out.push((key, value.clone())),
+        }
+    }
 }
 
 /// A label as a folder name.

@@ -185,6 +185,48 @@ fn bad_ablations_are_refused_before_any_run_naming_the_problem() {
     assert!(message.contains("`walk.sensor_seeds`") && message.contains("2 is given twice"), "{message}");
     let message = refused(&|t| t.replace("path = \"walk\"", "builtin = \"five-scenes\"\nsensor_seeds = []"));
     assert!(message.contains("`walk.sensor_seeds`") && message.contains("at least one"), "{message}");
+    let message =
+        refused(&|t| t.replace("config = \"fast.toml\"", "config = \"fast.toml\"\nset = { \"memory.capacitty\" = 3 }"));
+    assert!(message.contains("`memory.capacitty`") && message.contains("unknown field"), "{message}");
+    let message = refused(&|t| {
+        t.replace("config = \"fast.toml\"", "config = \"fast.toml\"\nset = { \"memory.capacity.x\" = 3 }")
+    });
+    assert!(message.contains("`memory.capacity.x`") && message.contains("`capacity` is not a table"), "{message}");
+}
+
+/// A variant's `set` changes keys of its config as a sweep does, in either TOML spelling:
+/// the shipped config with `set` resolves to the very config a candidate file that spells
+/// the same change out does, so the candidate's committed runs are reused.
+#[test]
+fn a_variant_s_set_resolves_to_the_config_its_keys_spell_out() {
+    let dir = tempfile::tempdir().unwrap();
+    let resolved = |variant: &str| -> Vec<String> {
+        let ablation = dir.path().join("set.toml");
+        std::fs::write(
+            &ablation,
+            format!("name = \"set\"\nseeds = [0, 1]\n[walk]\nbuiltin = \"five-scenes\"\n[[variant]]\n{variant}\n"),
+        )
+        .unwrap();
+        let config = AblationConfig::from_file(&ablation).unwrap();
+        let runs = plan(&config, &repo_file("ablations"), &dir.path().join("out")).unwrap();
+        assert!(runs.iter().all(|r| r.variant == "working-640"), "{variant}");
+        runs.into_iter().map(|r| r.config_text).collect()
+    };
+    let shipped = std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap();
+    let spelled_out = shipped.replace("name = \"imost-embedded\"", "name = \"working-640\"") + "\n[resolution]\nworking_width = 640\n";
+    std::fs::write(dir.path().join("working-640.toml"), spelled_out).unwrap();
+    let candidate = resolved(&format!("config = {:?}", dir.path().join("working-640.toml")));
+    let quoted = resolved(
+        "config = \"../configs/imost-embedded.toml\"\nset = { name = \"working-640\", \"resolution.working_width\" = 640 }",
+    );
+    let nested = resolved(
+        "config = \"../configs/imost-embedded.toml\"\n[variant.set]\nname = \"working-640\"\nresolution = { working_width = 640 }",
+    );
+    assert_eq!(quoted, candidate);
+    assert_eq!(nested, candidate);
+    // Merged key by key: the rest of the shipped config's tables is kept.
+    assert!(candidate[1].contains("working_width = 640") && candidate[1].contains("seed = 1"));
+    assert!(candidate[0].contains("grow_distance = 0.1") && candidate[0].contains("d_max_m = 5.0"));
 }
 
 /// `[walk] sensor_seeds` repeats every run on other draws of a built-in walk's sensor

@@ -24,7 +24,7 @@ pub struct Metric {
 }
 
 /// The report's columns, in order.
-pub const METRICS: [Metric; 28] = [
+pub const METRICS: [Metric; 30] = [
     Metric { name: "auroc", header: "AUROC↑", decimals: 4, value: |r| r.overall.auroc },
     Metric { name: "beta", header: "β↓", decimals: 4, value: |r| r.overall.beta },
     Metric { name: "f1", header: "F1↑", decimals: 4, value: |r| r.overall.f1 },
@@ -97,6 +97,18 @@ pub const METRICS: [Metric; 28] = [
         value: |r| r.one_class.as_ref().and_then(|o| o.obstacles.called_right),
     },
     Metric {
+        name: "threshold_ceiling_miou",
+        header: "mIoU, each frame's best threshold",
+        decimals: 4,
+        value: |r| r.threshold_ceiling.as_ref().and_then(|c| c.overall.miou()),
+    },
+    Metric {
+        name: "threshold_ceiling_average_iou",
+        header: "avg IoU, each frame's best threshold",
+        decimals: 4,
+        value: |r| r.threshold_ceiling.as_ref().and_then(|c| c.average_iou()),
+    },
+    Metric {
         name: "average_final_iou",
         header: "avg final IoU↑",
         decimals: 4,
@@ -158,8 +170,9 @@ pub type SceneValues = Vec<(String, Option<f64>)>;
 
 /// The metrics reported over walks and compared pair by pair: `miou` and `auroc` are
 /// the selection rule's (a default moves on a real `miou` gain without a real AUROC
-/// loss), the rest the paper's, the confidence issue's and the one-class views'.
-pub const OVER_WALKS: [&str; 9] = [
+/// loss), the rest the paper's, the confidence issue's, the one-class views' and the
+/// ceiling of a threshold per image (how much of a gap is the decision's).
+pub const OVER_WALKS: [&str; 10] = [
     "average_final_iou",
     "miou",
     "auroc",
@@ -169,6 +182,7 @@ pub const OVER_WALKS: [&str; 9] = [
     "never_seen_traversable",
     "ground_alone_traversable",
     "obstacles_alone_not_traversable",
+    "threshold_ceiling_miou",
 ];
 
 /// The ceiling the report measures every variant against, when the ablation runs it.

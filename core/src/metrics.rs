@@ -155,6 +155,62 @@ impl Confusion {
     }
 }
 
+/// Thresholds the image's best threshold is sought among: `k / THRESHOLD_STEPS` for
+/// `k` in `0..=THRESHOLD_STEPS`.
+pub const THRESHOLD_STEPS: usize = 1000;
+
+/// One image's counts at the threshold, of [`THRESHOLD_STEPS`]` + 1` evenly spaced in
+/// [0, 1], that gives it the highest `miou`, chosen with its own truth: a ceiling of
+/// what any rule that picks a threshold per image (issue 29's `[decision]`) can reach
+/// with the map's ranking as it is, like the optimal image scale (OIS) of edge
+/// detection benchmarks. A diagnostic: it reads the test masks, so it never chooses
+/// anything. Returns the threshold (above 1 where calling nothing traversable is best)
+/// and the counts; `None` with no labelled pixel.
+pub fn best_image_threshold(scores: &[f32], labels: &[Label]) -> Result<Option<(f64, Confusion)>> {
+    if scores.len() != labels.len() {
+        return Err(Error::shape(
+            "metrics input",
+            format!("{} labels", labels.len()),
+            format!("{} scores", scores.len()),
+        ));
+    }
+    // Pixels per class at each level: a pixel at level l is called traversable by the
+    // thresholds k <= l.
+    let mut levels = vec![[0u64; 2]; THRESHOLD_STEPS + 1];
+    for (&score, label) in scores.iter().zip(labels) {
+        let at = match label {
+            Label::Traversable => 1,
+            Label::NotTraversable => 0,
+            Label::Unknown => continue,
+        };
+        if !score.is_finite() {
+            return Err(Error::InvalidInput(format!("prediction holds a non-finite score {score}")));
+        }
+        let level = (f64::from(score).clamp(0.0, 1.0) * THRESHOLD_STEPS as f64).floor() as usize;
+        levels[level.min(THRESHOLD_STEPS)][at] += 1;
+    }
+    let (negatives, positives) = levels.iter().fold((0, 0), |(n, p), l| (n + l[0], p + l[1]));
+    if negatives + positives == 0 {
+        return Ok(None);
+    }
+    // From the highest threshold down, each level's pixels become called traversable.
+    let mut counts = Confusion::nothing_traversable(positives, negatives);
+    let mut best = (THRESHOLD_STEPS as f64 + 1.0, counts);
+    let mut best_miou = counts.miou().unwrap_or(0.0);
+    for k in (0..=THRESHOLD_STEPS).rev() {
+        let [n, p] = levels[k];
+        counts.true_positive += p;
+        counts.false_negative -= p;
+        counts.false_positive += n;
+        counts.true_negative -= n;
+        let miou = counts.miou().unwrap_or(0.0);
+        if miou > best_miou {
+            (best_miou, best) = (miou, (k as f64, counts));
+        }
+    }
+    Ok(Some((best.0 / THRESHOLD_STEPS as f64, best.1)))
+}
+
 /// Collects scored pixels over many frames, then computes [`BinaryMetrics`] exactly.
 ///
 /// The pixels are kept as runs of equal neighbours in the order they came: a mask's
@@ -487,6 +543,29 @@ mod tests {
             ece: None,
             reliability: Vec::new(),
         }
+    }
+
+    #[test]
+    fn an_image_s_best_threshold_finds_the_split_a_fixed_one_misses() {
+        use Label::{NotTraversable as N, Traversable as T, Unknown as U};
+        // The gravel road's shape (docs/experiments/033): sky at 0.02, the rock beside the
+        // path at 0.7, the path at 0.85–0.9; at 0.5 the rock is called traversable.
+        let scores = [0.02, 0.02, 0.7, 0.7, 0.85, 0.9, 0.9, 0.3];
+        let labels = [N, N, N, N, T, T, T, U];
+        let at_half = binary_metrics(&scores, &labels).unwrap();
+        assert_eq!(at_half.iou, Some(0.6));
+        let (threshold, counts) = best_image_threshold(&scores, &labels).unwrap().unwrap();
+        assert!((0.701..=0.85).contains(&threshold), "{threshold}");
+        assert_eq!(counts, Confusion { true_positive: 3, false_positive: 0, false_negative: 0, true_negative: 4 });
+        assert_eq!(counts.miou(), Some(1.0));
+        // Where the truth is one class, the best split calls everything that class.
+        let (_, counts) = best_image_threshold(&[0.1, 0.6], &[T, T]).unwrap().unwrap();
+        assert_eq!((counts.true_positive, counts.false_negative), (2, 0));
+        let (threshold, counts) = best_image_threshold(&[0.1, 1.0], &[N, N]).unwrap().unwrap();
+        assert!(threshold > 1.0 && counts.true_negative == 2, "{threshold}");
+        assert_eq!(best_image_threshold(&[0.5], &[U]).unwrap(), None);
+        assert!(best_image_threshold(&[0.5], &[T, T]).is_err());
+        assert!(best_image_threshold(&[f32::NAN], &[T]).is_err());
     }
 
     #[test]

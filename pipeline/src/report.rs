@@ -161,9 +161,41 @@ pub struct RunReport {
     /// One-class views of the test frames, when the walk has them.
     #[serde(default)]
     pub one_class: Option<OneClassReport>,
+    /// Each test frame at its own best threshold, when the walk has test frames.
+    #[serde(default)]
+    pub threshold_ceiling: Option<ThresholdCeiling>,
     /// The `--look-at` pictures, in the order given.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub look_at: Vec<LookAtReport>,
+}
+
+/// Each test frame of the reported map at the threshold that gives it its highest
+/// `miou`, read with its own truth ([`imost_core::metrics::best_image_threshold`]): how
+/// far the map's ranking lets any rule that picks a threshold per image go
+/// (docs/experiments/033). A ceiling read from the test masks, never a choice.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ThresholdCeiling {
+    /// Over every labelled pixel of every test frame.
+    pub overall: Confusion,
+    /// Per scene, in the walk's order.
+    pub per_scene: Vec<SceneCeiling>,
+}
+
+/// One scene's test frames, each at its own best threshold.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SceneCeiling {
+    pub scene: String,
+    pub counts: Confusion,
+    /// The mean of its frames' best thresholds (at most 1), on the reported map.
+    pub mean_threshold: Option<f64>,
+}
+
+impl ThresholdCeiling {
+    /// Mean over scenes of the traversable class's IoU: the average final IoU's ceiling.
+    pub fn average_iou(&self) -> Option<f64> {
+        let ious: Vec<f64> = self.per_scene.iter().filter_map(|s| s.counts.iou()).collect();
+        (!ious.is_empty()).then(|| ious.iter().sum::<f64>() / ious.len() as f64)
+    }
 }
 
 /// One-class views (ledger 027): bands of the test frames whose truth is one class alone,
@@ -367,6 +399,15 @@ impl RunReport {
                 f(one_class.ground.called_right),
                 one_class.obstacles.views,
                 f(one_class.obstacles.called_right)
+            );
+        }
+        if let Some(ceiling) = &self.threshold_ceiling {
+            let f = |v: Option<f64>| v.map_or_else(|| "-".to_owned(), |v| format!("{v:.3}"));
+            let _ = writeln!(
+                out,
+                "each test frame at its own best threshold (read with its truth, a ceiling): mIoU {}, average IoU over scenes {}",
+                f(ceiling.overall.miou()),
+                f(ceiling.average_iou())
             );
         }
         if let Some(check) = &self.self_check {

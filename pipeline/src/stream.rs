@@ -17,7 +17,9 @@ use imost_core::confidence::{self, Calibration, Ramp};
 use imost_core::config::{Components, PipelineConfig};
 use imost_core::footprint::{FootprintParams, project_footprints};
 use imost_core::init::rng_for;
-use imost_core::metrics::{BinaryMetrics, ContinualMetrics, DECISION_THRESHOLD, MetricsAccumulator};
+use imost_core::metrics::{
+    BinaryMetrics, Confusion, ContinualMetrics, DECISION_THRESHOLD, MetricsAccumulator, best_image_threshold,
+};
 use imost_core::resolution::ResolutionConfig;
 use imost_core::walk::{Frame, Walk};
 use imost_core::{
@@ -31,7 +33,8 @@ use crate::decision::SceneDecision;
 use crate::overlay::write_overlay;
 use crate::report::{
     AnnotationCounts, ConfidenceReport, LookAtReport, MemoryReport, OneClassReport, OneClassShare, RunReport,
-    SceneMetrics, SelfCheck, SelfCheckScene, StreamReport, UnknownReport, UnknownShares, write_atomically,
+    SceneCeiling, SceneMetrics, SelfCheck, SelfCheckScene, StreamReport, ThresholdCeiling, UnknownReport,
+    UnknownShares, write_atomically,
 };
 use crate::resolution::Sizes;
 use crate::session::{Incoming, Learning, Position, Session, SessionOptions};
@@ -92,7 +95,7 @@ pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result
     components.learner.save(&weights)?;
     crate::predict::PredictorState { config: config.name.clone(), calibration }.write(&options.out)?;
     let last = walk.train_frames().enumerate().last();
-    let (overall, per_scene, confidence) =
+    let (overall, per_scene, confidence, threshold_ceiling) =
         evaluate(config, walk, &components, calibration, decision, &test_set, options, last)?;
     let unknown = probe(config, walk, &components, calibration, decision, options)?;
     let one_class = one_class_views(config, walk, &components, calibration, decision, &test_set)?;
@@ -133,6 +136,7 @@ pub fn run(config: &PipelineConfig, walk: &Walk, options: &RunOptions) -> Result
         confidence,
         unknown,
         one_class,
+        threshold_ceiling,
         look_at,
     };
     report.write_json(&options.out.join("metrics.json"))?;
@@ -778,10 +782,10 @@ fn log_test_prediction(
     with_log(log, |log| log.test_prediction(&logged))
 }
 
-type Evaluation = (BinaryMetrics, Vec<SceneMetrics>, Option<ConfidenceReport>);
+type Evaluation = (BinaryMetrics, Vec<SceneMetrics>, Option<ConfidenceReport>, Option<ThresholdCeiling>);
 
-/// The final evaluation: overall, per scene, the confidence map's report and the
-/// overlays. With a calibration both maps are scored, the plain and the gated one; the
+/// The final evaluation: overall, per scene, the confidence map's report, each frame at
+/// its own best threshold (a ceiling) and the overlays. With a calibration both maps are scored, the plain and the gated one; the
 /// run reports the one `confidence.gate` names. A visual log is given each reported
 /// map, after `last`, the stream's last train frame.
 #[allow(clippy::too_many_arguments)]
@@ -802,6 +806,9 @@ fn evaluate(
     let both = calibration.map(|c| Gate::of(c, config));
     let gating = config.confidence.gate && both.is_some();
     let mut columns = vec![(0usize, MetricsAccumulator::new()); test_set.scenes.len()];
+    // Per scene: the counts at each frame's best threshold, the sum of those thresholds
+    // and the frames that have one.
+    let mut ceilings = vec![(Confusion::default(), 0.0f64, 0usize); test_set.scenes.len()];
     // The map the run does not report (the reported one pools into `overall` below):
     // the plain one when gating, else the gated one, if there is a calibration.
     let mut unreported = MetricsAccumulator::new();
@@ -831,6 +838,12 @@ fn evaluate(
         }
         let (count, acc) = &mut columns[test.column];
         acc.push(reported.values(), labels)?;
+        if let Some((threshold, counts)) = best_image_threshold(reported.values(), labels)? {
+            let (ceiling, thresholds, frames) = &mut ceilings[test.column];
+            ceiling.merge(&counts);
+            *thresholds += threshold.min(1.0);
+            *frames += 1;
+        }
         if *count < config.eval.overlays_per_scene {
             let name = format!("{}_{:06}.png", sanitise(&test.frame.scene), test.frame.index);
             maps.draw(&overlays.join(name), &walk.load_image(test.frame)?, Some(&test.truth), gating)?;
@@ -849,6 +862,18 @@ fn evaluate(
         })
         .collect();
     let overall = overall.finish();
+    let threshold_ceiling = (!test_set.frames.is_empty()).then(|| {
+        let per_scene: Vec<SceneCeiling> = (test_set.scenes.iter().zip(&ceilings))
+            .map(|(scene, (counts, thresholds, frames))| SceneCeiling {
+                scene: scene.clone(),
+                counts: *counts,
+                mean_threshold: (*frames > 0).then(|| thresholds / *frames as f64),
+            })
+            .collect();
+        let mut overall = Confusion::default();
+        per_scene.iter().for_each(|s| overall.merge(&s.counts));
+        ThresholdCeiling { overall, per_scene }
+    });
     let unreported = calibration.is_some().then(|| unreported.finish());
     let (ungated, gated) = match unreported {
         Some(plain) if gating => (plain, Some(overall.clone())),
@@ -865,7 +890,7 @@ fn evaluate(
         ungated,
         gated,
     });
-    Ok((overall, per_scene, confidence))
+    Ok((overall, per_scene, confidence, threshold_ceiling))
 }
 
 /// Never-seen, non-traversable pixels and how many a map calls traversable, in probes of

@@ -213,7 +213,8 @@ fn a_variant_s_set_resolves_to_the_config_its_keys_spell_out() {
         runs.into_iter().map(|r| r.config_text).collect()
     };
     let shipped = std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap();
-    let spelled_out = shipped.replace("name = \"imost-embedded\"", "name = \"working-640\"") + "\n[resolution]\nworking_width = 640\n";
+    let spelled_out = shipped.replace("name = \"imost-embedded\"", "name = \"working-640\"")
+        + "\n[resolution]\nworking_width = 640\n";
     std::fs::write(dir.path().join("working-640.toml"), spelled_out).unwrap();
     let candidate = resolved(&format!("config = {:?}", dir.path().join("working-640.toml")));
     let quoted = resolved(

@@ -205,7 +205,10 @@ fn the_confidence_map_knows_the_ground_it_walked_on_and_can_gate_the_prediction(
 }
 
 /// The decision threshold (issue 29): a rule other than the fixed 0.5 moves each test
-/// image's decision, and nothing the learner or the memory sees.
+/// image's decision, and nothing the learner or the memory sees. Each frame at its own
+/// best threshold (the ceiling of every such rule, 033) counts every labelled pixel, beats
+/// every rule, and hardly depends on which rule recentred the map: a rule moves the
+/// threshold, not the ranking.
 #[test]
 fn a_threshold_that_follows_the_scene_changes_the_decision_and_nothing_learnt() {
     let dir = tempfile::tempdir().unwrap();
@@ -220,11 +223,21 @@ fn a_threshold_that_follows_the_scene_changes_the_decision_and_nothing_learnt() 
         (report, std::fs::read(dir.path().join(rule).join("learner.safetensors")).unwrap())
     };
     let (fixed, fixed_weights) = run_as("fixed");
+    let ceiling = |report: &imost::pipeline::report::RunReport| report.threshold_ceiling.clone().unwrap();
     for rule in ["otsu", "nearest_nodes"] {
         let (decided, weights) = run_as(rule);
         assert_eq!(weights, fixed_weights, "{rule}: the decision is not part of training");
         assert_eq!((&decided.stream, &decided.memory), (&fixed.stream, &fixed.memory), "{rule}");
         assert_ne!(decided.overall.iou, fixed.overall.iou, "{rule}: the decision moved");
+        let (best, counts) = (ceiling(&decided), ceiling(&decided).overall);
+        assert_eq!(counts.true_positive + counts.false_negative, decided.overall.positives, "{rule}");
+        assert_eq!(counts.false_positive + counts.true_negative, decided.overall.negatives, "{rule}");
+        for report in [&decided, &fixed] {
+            assert!(counts.miou().unwrap() >= report.overall.miou.unwrap(), "{rule}: {best:?}");
+        }
+        let moved = (counts.miou().unwrap() - ceiling(&fixed).overall.miou().unwrap()).abs();
+        assert!(moved < 0.01, "{rule}: the ceiling moved by {moved}");
+        assert!(best.per_scene.iter().all(|s| s.mean_threshold.is_some_and(|t| (0.0..=1.0).contains(&t))));
     }
 }
 

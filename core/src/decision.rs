@@ -58,6 +58,12 @@ pub struct DecisionConfig {
     /// there to find. Absent (the default): no such test.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub no_ground_below: Option<f64>,
+    /// Choose and apply the threshold on the learner's map before the refiner averages it
+    /// over segments, so the nodes' rule reads the scale it was chosen on (their pixels
+    /// are scored unrefined) and a segment spanning two levels is averaged after the
+    /// decision. Default false: the refined map is decided (docs/experiments/033).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub before_refiner: bool,
 }
 
 impl Default for DecisionConfig {
@@ -70,6 +76,7 @@ impl Default for DecisionConfig {
             highest: 0.8,
             ground_alone_above: None,
             no_ground_below: None,
+            before_refiner: false,
         }
     }
 }

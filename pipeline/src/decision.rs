@@ -61,6 +61,11 @@ impl SceneDecision {
         Ok(Some(Self { config: config.clone(), gating, references }))
     }
 
+    /// Whether the threshold is chosen and applied before the refiner.
+    pub fn before_refiner(&self) -> bool {
+        self.config.before_refiner
+    }
+
     /// The plain and (if any) gated maps of one image, each recentred on its threshold.
     pub fn decide(
         &self,

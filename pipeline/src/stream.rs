@@ -414,6 +414,19 @@ fn finish(predictor: Predictor, features: &FeatureMap, forward: Forward, guide: 
         _ => Ok(scores),
     };
     let Forward { scores, confidence } = forward;
+    if let Some(decision) = predictor.decision.filter(|d| d.before_refiner()) {
+        // Decided on the learner's own scale, then averaged over segments.
+        let gated = match &confidence {
+            Some(confidence) => {
+                let gated: Vec<f32> = scores.values().iter().zip(confidence.values()).map(|(p, c)| p * c).collect();
+                Some(ScoreMap::new(scores.width(), scores.height(), gated)?)
+            }
+            None => None,
+        };
+        let (traversability, gated) = decision.decide(features, scores, gated)?;
+        let gated = gated.map(refine).transpose()?;
+        return Ok(Maps { traversability: refine(traversability)?, confidence: confidence.zip(gated) });
+    }
     let confidence = match confidence {
         Some(confidence) => {
             let gated: Vec<f32> = scores.values().iter().zip(confidence.values()).map(|(p, c)| p * c).collect();

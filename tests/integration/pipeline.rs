@@ -217,14 +217,19 @@ fn a_threshold_that_follows_the_scene_changes_the_decision_and_nothing_learnt() 
     let parsed = PipelineConfig::from_toml(&shipped, "imost-embedded.toml").unwrap().decision;
     assert_eq!(parsed.threshold, imost::core::decision::ThresholdRule::Otsu, "the shipped default: {parsed:?}");
     let run_as = |rule: &str| {
-        let text = shipped.replace("threshold = \"otsu\"", &format!("threshold = \"{rule}\""));
+        let name = rule.replace(['"', '\n', ' ', '='], "_");
+        let text = shipped.replace("threshold = \"otsu\"", &format!("threshold = \"{rule}"));
         let config = PipelineConfig::from_toml(&text, rule).unwrap();
-        let report = run(&config, &walk, &RunOptions::quiet(dir.path().join(rule))).unwrap().without_timing();
-        (report, std::fs::read(dir.path().join(rule).join("learner.safetensors")).unwrap())
+        let report = run(&config, &walk, &RunOptions::quiet(dir.path().join(&name))).unwrap().without_timing();
+        (report, std::fs::read(dir.path().join(&name).join("learner.safetensors")).unwrap())
     };
-    let (fixed, fixed_weights) = run_as("fixed");
+    let (fixed, fixed_weights) = run_as("fixed\"");
     let ceiling = |report: &imost::pipeline::report::RunReport| report.threshold_ceiling.clone().unwrap();
-    for rule in ["otsu", "nearest_nodes"] {
+    let (otsu, _) = run_as("otsu\"");
+    // Decided before the refiner (033): the same learner, another decision.
+    let (before, _) = run_as("otsu\"\nbefore_refiner = true");
+    assert_ne!(before.overall.iou, otsu.overall.iou, "deciding before the refiner moved the decision");
+    for rule in ["otsu\"", "nearest_nodes\"", "nearest_nodes\"\nbefore_refiner = true"] {
         let (decided, weights) = run_as(rule);
         assert_eq!(weights, fixed_weights, "{rule}: the decision is not part of training");
         assert_eq!((&decided.stream, &decided.memory), (&fixed.stream, &fixed.memory), "{rule}");

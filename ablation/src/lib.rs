@@ -316,6 +316,11 @@ pub fn plan(config: &AblationConfig, ablation_dir: &Path, out: &Path) -> Result<
         let mut changed = Vec::new();
         leaves(&variant.set, "", &mut changed);
         for (key, value) in changed {
+            if key == "seed" {
+                return Err(Error::InvalidInput(format!(
+                    "`set` of the variant of {origin}: `seed` comes from the ablation's `seeds`"
+                )));
+            }
             set_key(&mut base, &key, value).map_err(|message| {
                 Error::InvalidInput(format!("`set` of the variant of {origin}: key `{key}`: {message}"))
             })?;

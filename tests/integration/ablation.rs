@@ -192,6 +192,8 @@ fn bad_ablations_are_refused_before_any_run_naming_the_problem() {
         t.replace("config = \"fast.toml\"", "config = \"fast.toml\"\nset = { \"memory.capacity.x\" = 3 }")
     });
     assert!(message.contains("`memory.capacity.x`") && message.contains("`capacity` is not a table"), "{message}");
+    let message = refused(&|t| t.replace("config = \"fast.toml\"", "config = \"fast.toml\"\nset = { seed = 7 }"));
+    assert!(message.contains("`seed` comes from the ablation's `seeds`"), "{message}");
 }
 
 /// A variant's `set` changes keys of its config as a sweep does, in either TOML spelling:

@@ -414,23 +414,20 @@ fn finish(predictor: Predictor, features: &FeatureMap, forward: Forward, guide: 
         _ => Ok(scores),
     };
     let Forward { scores, confidence } = forward;
+    let gated_of = |confidence: &ScoreMap| {
+        let gated: Vec<f32> = scores.values().iter().zip(confidence.values()).map(|(p, c)| p * c).collect();
+        ScoreMap::new(scores.width(), scores.height(), gated)
+    };
     if let Some(decision) = predictor.decision.filter(|d| d.before_refiner()) {
         // Decided on the learner's own scale, then averaged over segments.
-        let gated = match &confidence {
-            Some(confidence) => {
-                let gated: Vec<f32> = scores.values().iter().zip(confidence.values()).map(|(p, c)| p * c).collect();
-                Some(ScoreMap::new(scores.width(), scores.height(), gated)?)
-            }
-            None => None,
-        };
+        let gated = confidence.as_ref().map(gated_of).transpose()?;
         let (traversability, gated) = decision.decide(features, scores, gated)?;
         let gated = gated.map(refine).transpose()?;
         return Ok(Maps { traversability: refine(traversability)?, confidence: confidence.zip(gated) });
     }
     let confidence = match confidence {
         Some(confidence) => {
-            let gated: Vec<f32> = scores.values().iter().zip(confidence.values()).map(|(p, c)| p * c).collect();
-            let gated = refine(ScoreMap::new(scores.width(), scores.height(), gated)?)?;
+            let gated = refine(gated_of(&confidence)?)?;
             Some((confidence, gated))
         }
         None => None,
@@ -798,8 +795,8 @@ fn log_test_prediction(
 type Evaluation = (BinaryMetrics, Vec<SceneMetrics>, Option<ConfidenceReport>, Option<ThresholdCeiling>);
 
 /// The final evaluation: overall, per scene, the confidence map's report, each frame at
-/// its own best threshold (a ceiling) and the overlays. With a calibration both maps are scored, the plain and the gated one; the
-/// run reports the one `confidence.gate` names. A visual log is given each reported
+/// its own best threshold (a ceiling) and the overlays. With a calibration both maps are
+/// scored, the plain and the gated one; the run reports the one `confidence.gate` names. A visual log is given each reported
 /// map, after `last`, the stream's last train frame.
 #[allow(clippy::too_many_arguments)]
 fn evaluate(

@@ -155,6 +155,21 @@ impl Confusion {
     }
 }
 
+/// A frame's scores and labels cover the same pixels, and every score is finite.
+fn check_scored(scores: &[f32], labels: &[Label]) -> Result<()> {
+    if scores.len() != labels.len() {
+        return Err(Error::shape(
+            "metrics input",
+            format!("{} labels", labels.len()),
+            format!("{} scores", scores.len()),
+        ));
+    }
+    match scores.iter().find(|s| !s.is_finite()) {
+        Some(bad) => Err(Error::InvalidInput(format!("prediction holds a non-finite score {bad}"))),
+        None => Ok(()),
+    }
+}
+
 /// Thresholds the image's best threshold is sought among: `k / THRESHOLD_STEPS` for
 /// `k` in `0..=THRESHOLD_STEPS`.
 pub const THRESHOLD_STEPS: usize = 1000;
@@ -167,13 +182,7 @@ pub const THRESHOLD_STEPS: usize = 1000;
 /// anything. Returns the threshold (above 1 where calling nothing traversable is best)
 /// and the counts; `None` with no labelled pixel.
 pub fn best_image_threshold(scores: &[f32], labels: &[Label]) -> Result<Option<(f64, Confusion)>> {
-    if scores.len() != labels.len() {
-        return Err(Error::shape(
-            "metrics input",
-            format!("{} labels", labels.len()),
-            format!("{} scores", scores.len()),
-        ));
-    }
+    check_scored(scores, labels)?;
     // Pixels per class at each level: a pixel at level l is called traversable by the
     // thresholds k <= l.
     let mut levels = vec![[0u64; 2]; THRESHOLD_STEPS + 1];
@@ -183,9 +192,6 @@ pub fn best_image_threshold(scores: &[f32], labels: &[Label]) -> Result<Option<(
             Label::NotTraversable => 0,
             Label::Unknown => continue,
         };
-        if !score.is_finite() {
-            return Err(Error::InvalidInput(format!("prediction holds a non-finite score {score}")));
-        }
         let level = (f64::from(score).clamp(0.0, 1.0) * THRESHOLD_STEPS as f64).floor() as usize;
         levels[level.min(THRESHOLD_STEPS)][at] += 1;
     }
@@ -238,16 +244,7 @@ impl MetricsAccumulator {
 
     /// Adds one frame; `scores` and `labels` are row-major over the same pixels.
     pub fn push(&mut self, scores: &[f32], labels: &[Label]) -> Result<()> {
-        if scores.len() != labels.len() {
-            return Err(Error::shape(
-                "metrics input",
-                format!("{} labels", labels.len()),
-                format!("{} scores", scores.len()),
-            ));
-        }
-        if let Some(bad) = scores.iter().find(|s| !s.is_finite()) {
-            return Err(Error::InvalidInput(format!("prediction holds a non-finite score {bad}")));
-        }
+        check_scored(scores, labels)?;
         for (&score, label) in scores.iter().zip(labels) {
             match label {
                 Label::Traversable => self.add(score, true),

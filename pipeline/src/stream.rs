@@ -796,8 +796,8 @@ type Evaluation = (BinaryMetrics, Vec<SceneMetrics>, Option<ConfidenceReport>, O
 
 /// The final evaluation: overall, per scene, the confidence map's report, each frame at
 /// its own best threshold (a ceiling) and the overlays. With a calibration both maps are
-/// scored, the plain and the gated one; the run reports the one `confidence.gate` names. A visual log is given each reported
-/// map, after `last`, the stream's last train frame.
+/// scored, the plain and the gated one; the run reports the one `confidence.gate` names.
+/// A visual log is given each reported map, after `last`, the stream's last train frame.
 #[allow(clippy::too_many_arguments)]
 fn evaluate(
     config: &PipelineConfig,

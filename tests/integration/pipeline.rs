@@ -216,28 +216,35 @@ fn a_threshold_that_follows_the_scene_changes_the_decision_and_nothing_learnt() 
     let shipped = std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap();
     let parsed = PipelineConfig::from_toml(&shipped, "imost-embedded.toml").unwrap().decision;
     assert_eq!(parsed.threshold, imost::core::decision::ThresholdRule::Otsu, "the shipped default: {parsed:?}");
-    let run_as = |rule: &str| {
-        let name = rule.replace(['"', '\n', ' ', '='], "_");
-        let text = shipped.replace("threshold = \"otsu\"", &format!("threshold = \"{rule}"));
-        let config = PipelineConfig::from_toml(&text, rule).unwrap();
-        let report = run(&config, &walk, &RunOptions::quiet(dir.path().join(&name))).unwrap().without_timing();
-        (report, std::fs::read(dir.path().join(&name).join("learner.safetensors")).unwrap())
+    // Each rule by name and the `[decision]` lines that replace the shipped one.
+    let run_as = |name: &str, decision: &str| {
+        let text = shipped.replace("threshold = \"otsu\"", decision);
+        let config = PipelineConfig::from_toml(&text, name).unwrap();
+        let report = run(&config, &walk, &RunOptions::quiet(dir.path().join(name))).unwrap().without_timing();
+        (report, std::fs::read(dir.path().join(name).join("learner.safetensors")).unwrap())
     };
-    let (fixed, fixed_weights) = run_as("fixed\"");
+    let (fixed, fixed_weights) = run_as("fixed", "threshold = \"fixed\"");
     let ceiling = |report: &imost::pipeline::report::RunReport| report.threshold_ceiling.clone().unwrap();
-    let (otsu, _) = run_as("otsu\"");
+    let decided: Vec<(&str, (imost::pipeline::report::RunReport, Vec<u8>))> = [
+        ("otsu", "threshold = \"otsu\""),
+        ("nearest_nodes", "threshold = \"nearest_nodes\""),
+        ("nearest_nodes_before", "threshold = \"nearest_nodes\"\nbefore_refiner = true"),
+        ("otsu_before", "threshold = \"otsu\"\nbefore_refiner = true"),
+    ]
+    .into_iter()
+    .map(|(name, decision)| (name, run_as(name, decision)))
+    .collect();
     // Decided before the refiner (033): the same learner, another decision.
-    let (before, _) = run_as("otsu\"\nbefore_refiner = true");
+    let (otsu, before) = (&decided[0].1.0, &decided[3].1.0);
     assert_ne!(before.overall.iou, otsu.overall.iou, "deciding before the refiner moved the decision");
-    for rule in ["otsu\"", "nearest_nodes\"", "nearest_nodes\"\nbefore_refiner = true"] {
-        let (decided, weights) = run_as(rule);
-        assert_eq!(weights, fixed_weights, "{rule}: the decision is not part of training");
+    for (rule, (decided, weights)) in &decided[..3] {
+        assert_eq!(weights, &fixed_weights, "{rule}: the decision is not part of training");
         assert_eq!((&decided.stream, &decided.memory), (&fixed.stream, &fixed.memory), "{rule}");
         assert_ne!(decided.overall.iou, fixed.overall.iou, "{rule}: the decision moved");
-        let (best, counts) = (ceiling(&decided), ceiling(&decided).overall);
+        let (best, counts) = (ceiling(decided), ceiling(decided).overall);
         assert_eq!(counts.true_positive + counts.false_negative, decided.overall.positives, "{rule}");
         assert_eq!(counts.false_positive + counts.true_negative, decided.overall.negatives, "{rule}");
-        for report in [&decided, &fixed] {
+        for report in [decided, &fixed] {
             assert!(counts.miou().unwrap() >= report.overall.miou.unwrap(), "{rule}: {best:?}");
         }
         let moved = (counts.miou().unwrap() - ceiling(&fixed).overall.miou().unwrap()).abs();

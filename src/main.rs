@@ -64,7 +64,9 @@ enum Command {
         /// The images (PNG, JPEG), any size.
         #[arg(required = true, num_args = 1..)]
         images: Vec<PathBuf>,
-        /// Where each image's overlay and traversability PNG go.
+        /// Where each image's overlay (<stem>.png) and its traversability as a 16-bit grey PNG
+        /// (<stem>-traversability.png, the score × 65535, decided at 0.5) go, and its confidence
+        /// (<stem>-confidence.png) where the config gates.
         #[arg(long, default_value = "predictions")]
         out: PathBuf,
     },
@@ -535,6 +537,10 @@ fn predict_and_print(config: &Path, weights: &Path, images: &[PathBuf], out: &Pa
         let stem = path.file_stem().map_or_else(|| "image".into(), |s| s.to_string_lossy().into_owned());
         let drawn = out.join(format!("{stem}.png"));
         imost::overlay::write_overlay(&drawn, image, None, &prediction.traversability, prediction.confidence.as_ref())?;
+        prediction.traversability.write_png16(&out.join(format!("{stem}-traversability.png")))?;
+        if let Some(confidence) = &prediction.confidence {
+            confidence.write_png16(&out.join(format!("{stem}-confidence.png")))?;
+        }
         let values = prediction.traversability.values();
         let called = values.iter().filter(|v| **v >= 0.5).count() as f64 / values.len().max(1) as f64;
         let s = prediction.seconds;

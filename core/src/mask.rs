@@ -145,4 +145,15 @@ impl ScoreMap {
     pub fn get(&self, x: usize, y: usize) -> f32 {
         self.values[y * self.width + x]
     }
+
+    /// Writes a map of scores in [0, 1] as a 16-bit grey PNG (0 → 0, 1 → 65535, values
+    /// outside clamped), so another tool reads the scores to 1/65535 rather than from an
+    /// overlay's tint.
+    pub fn write_png16(&self, path: &Path) -> Result<()> {
+        let levels = self.values.iter().map(|v| (v.clamp(0.0, 1.0) * 65535.0).round() as u16).collect();
+        let img =
+            image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(self.width as u32, self.height as u32, levels)
+                .ok_or_else(|| Error::InvalidInput("score buffer does not match its size".into()))?;
+        img.save(path).map_err(|e| Error::parse(path, None, None, format!("cannot write scores: {e}")))
+    }
 }

@@ -92,6 +92,14 @@ fn a_run_s_weights_predict_a_picture_as_the_run_did_at_any_size_and_bad_runs_are
         "{stdout}"
     );
     assert!(drawn.join("picture.png").is_file() && drawn.join("large.png").is_file());
+    // The scores themselves, to 1/65535, beside each overlay; the confidence too, since
+    // the shipped config gates.
+    let written = imost::core::image::open(drawn.join("large-traversability.png")).unwrap().to_luma16();
+    assert_eq!(written.dimensions(), (200, 130));
+    for (level, score) in written.pixels().zip(map.values()) {
+        assert_eq!(level.0[0], (score * 65535.0).round() as u16);
+    }
+    assert!(drawn.join("large-confidence.png").is_file() && drawn.join("picture-confidence.png").is_file());
     let broken = dir.path().join("broken.png");
     std::fs::write(&broken, b"not a png").unwrap();
     let output = std::process::Command::new(env!("CARGO_BIN_EXE_imost")).args(args(&[&broken])).output().unwrap();

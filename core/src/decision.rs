@@ -28,6 +28,19 @@ pub enum ThresholdRule {
     /// The mean of the two above (either alone where the other has no answer): the
     /// image's own split, pulled towards where the run's labels put it.
     OtsuAndNodes,
+    /// One of the image's own splits (Otsu's two-class split and the two of its
+    /// three-class split, [`split_candidates`]), the one calling the share of the image
+    /// traversable nearest the share the masks of the nearest memory nodes called
+    /// traversable: the image's levels say where a cut can go, the run's labels say how
+    /// much ground the scene shows (docs/experiments/034).
+    LevelsByShare,
+}
+
+impl ThresholdRule {
+    /// Whether the rule reads the memory's nodes (and so needs the memory to decide).
+    pub fn reads_nodes(self) -> bool {
+        matches!(self, Self::NearestNodes | Self::OtsuAndNodes | Self::LevelsByShare)
+    }
 }
 
 /// The `[decision]` table of a variant.
@@ -182,11 +195,8 @@ pub fn otsu(values: &[f32]) -> Option<f32> {
 
 /// [`otsu`]'s split with the mean score of each of its two classes.
 pub fn otsu_split(values: &[f32]) -> Option<OtsuSplit> {
-    const BINS: usize = 256;
-    let mut histogram = [0u64; BINS];
-    for &v in values.iter().filter(|v| v.is_finite()) {
-        histogram[((v.clamp(0.0, 1.0) * BINS as f32) as usize).min(BINS - 1)] += 1;
-    }
+    const BINS: usize = HISTOGRAM_BINS;
+    let histogram = histogram(values);
     let total: u64 = histogram.iter().sum();
     if histogram.iter().filter(|&&c| c > 0).count() < 2 {
         return None;
@@ -208,6 +218,77 @@ pub fn otsu_split(values: &[f32]) -> Option<OtsuSplit> {
         }
     }
     Some(OtsuSplit { threshold: (best_bin + 1) as f32 / BINS as f32, lower_mean: means.0, upper_mean: means.1 })
+}
+
+/// A 256-bin histogram of `values` clamped to [0, 1] (non-finite ones left out).
+fn histogram(values: &[f32]) -> [u64; HISTOGRAM_BINS] {
+    let mut histogram = [0u64; HISTOGRAM_BINS];
+    for &v in values.iter().filter(|v| v.is_finite()) {
+        histogram[((v.clamp(0.0, 1.0) * HISTOGRAM_BINS as f32) as usize).min(HISTOGRAM_BINS - 1)] += 1;
+    }
+    histogram
+}
+
+const HISTOGRAM_BINS: usize = 256;
+
+/// Otsu's split of `values` in [0, 1] into three classes: the two thresholds (lower
+/// first) of a 256-bin histogram with the largest between-class variance, each class
+/// holding at least one value. `None` with fewer than three occupied bins.
+pub fn otsu_levels(values: &[f32]) -> Option<(f32, f32)> {
+    let histogram = histogram(values);
+    if histogram.iter().filter(|&&c| c > 0).count() < 3 {
+        return None;
+    }
+    let centre = |bin: usize| (bin as f64 + 0.5) / HISTOGRAM_BINS as f64;
+    // Prefix sums of counts and of count × centre: class k spans bins [a, b).
+    let mut counts = [0.0f64; HISTOGRAM_BINS + 1];
+    let mut sums = [0.0f64; HISTOGRAM_BINS + 1];
+    for (bin, &count) in histogram.iter().enumerate() {
+        counts[bin + 1] = counts[bin] + count as f64;
+        sums[bin + 1] = sums[bin] + count as f64 * centre(bin);
+    }
+    // Σ n_k μ_k² is the between-class variance up to terms that do not depend on the cuts.
+    let class = |a: usize, b: usize| {
+        let n = counts[b] - counts[a];
+        (n > 0.0).then(|| (sums[b] - sums[a]).powi(2) / n)
+    };
+    let mut best: Option<(f64, usize, usize)> = None;
+    for low in 1..HISTOGRAM_BINS - 1 {
+        let Some(first) = class(0, low) else { continue };
+        for high in low + 1..HISTOGRAM_BINS {
+            let (Some(second), Some(third)) = (class(low, high), class(high, HISTOGRAM_BINS)) else { continue };
+            let score = first + second + third;
+            if best.is_none_or(|(b, _, _)| score > b) {
+                best = Some((score, low, high));
+            }
+        }
+    }
+    best.map(|(_, low, high)| (low as f32 / HISTOGRAM_BINS as f32, high as f32 / HISTOGRAM_BINS as f32))
+}
+
+/// The cuts an image's own scores offer: Otsu's two-class split and the two thresholds of
+/// its three-class split ([`otsu_levels`]), lowest first, without repeats.
+pub fn split_candidates(values: &[f32]) -> Vec<f32> {
+    let mut candidates: Vec<f32> = otsu(values).into_iter().collect();
+    if let Some((low, high)) = otsu_levels(values) {
+        candidates.extend([low, high]);
+    }
+    candidates.sort_by(f32::total_cmp);
+    candidates.dedup();
+    candidates
+}
+
+/// Of `candidates`, the threshold that calls the share of `values` traversable (at or
+/// above it) nearest `share`; the lower of two equally near. `None` without candidates.
+pub fn nearest_share(values: &[f32], candidates: &[f32], share: f64) -> Option<f32> {
+    let total = values.len().max(1) as f64;
+    let called = |t: f32| values.iter().filter(|&&v| v >= t).count() as f64 / total;
+    candidates
+        .iter()
+        .copied()
+        .map(|t| ((called(t) - share).abs(), t))
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, t)| t)
 }
 
 /// The mean of the thresholds that have an answer; `None` when none has.
@@ -255,6 +336,37 @@ mod tests {
         assert_eq!(otsu(&[0.3; 10]), None);
         assert_eq!(mean_of(&[Some(0.2), None, Some(0.4)]), Some((0.2f32 + 0.4) / 2.0));
         assert_eq!(mean_of(&[None, None]), None);
+    }
+
+    #[test]
+    fn three_levels_give_two_cuts_and_the_share_chooses_between_them() {
+        // Sky at 0.02 (a tenth), grass at 0.3 (half), a path at 0.9 (the rest), as a
+        // refined map of the road verge (docs/experiments/034).
+        let values: Vec<f32> = (0..100)
+            .map(|i| match i {
+                0..10 => 0.02,
+                10..60 => 0.3,
+                _ => 0.9,
+            })
+            .collect();
+        let (low, high) = otsu_levels(&values).unwrap();
+        assert!(low > 0.02 && low <= 0.3, "{low}");
+        assert!(high > 0.3 && high <= 0.9, "{high}");
+        let candidates = split_candidates(&values);
+        assert!(candidates.contains(&low) && candidates.contains(&high), "{candidates:?}");
+        assert!(candidates.windows(2).all(|w| w[0] < w[1]), "sorted, no repeats: {candidates:?}");
+        // Nodes whose masks called 85 % of their frames traversable take the grass in,
+        // nodes that called 45 % leave it out.
+        let grass_in = nearest_share(&values, &candidates, 0.85).unwrap();
+        assert_eq!(values.iter().filter(|&&v| v >= grass_in).count(), 90);
+        let grass_out = nearest_share(&values, &candidates, 0.45).unwrap();
+        assert_eq!(values.iter().filter(|&&v| v >= grass_out).count(), 40);
+        assert_eq!(nearest_share(&values, &[], 0.5), None);
+        // Two levels only: no three-class split, Otsu's is the one candidate.
+        let two: Vec<f32> = (0..10).map(|i| if i < 3 { 0.1 } else { 0.8 }).collect();
+        assert_eq!(otsu_levels(&two), None);
+        assert_eq!(split_candidates(&two), vec![otsu(&two).unwrap()]);
+        assert!(ThresholdRule::LevelsByShare.reads_nodes() && !ThresholdRule::Otsu.reads_nodes());
     }
 
     #[test]

@@ -6,9 +6,14 @@
 //! pixels of the nodes whose scene statistics V are nearest its own, by the divergence
 //! IDM clusters with (paper eq. 2). The image's V is taken, like a node's, over the pixels
 //! it calls traversable at 0.5 (its highest-scoring twentieth when it calls none).
+//! `levels_by_share` reads the same nearest nodes for the share of their frames their
+//! masks called traversable, and takes the one of the image's own splits that calls that
+//! share of the image traversable.
 
 use imost_core::confidence::{Calibration, Ramp};
-use imost_core::decision::{DecisionConfig, ThresholdRule, best_split, mean_of, recentre};
+use imost_core::decision::{
+    DecisionConfig, ThresholdRule, best_split, mean_of, nearest_share, recentre, split_candidates,
+};
 use imost_core::metrics::DECISION_THRESHOLD;
 use imost_core::{FeatureMap, Label, Learner, Mask, Memory, NodeStats, Result, ScoreMap};
 use imost_memories::divergence::{Gaussian, Reduction, symmetric_kl};
@@ -38,6 +43,9 @@ struct Reference {
     plain: Vec<(f32, bool)>,
     /// The same in the gated map, when there is a gate.
     gated: Option<Vec<(f32, bool)>>,
+    /// How many pixels of the node's frame its mask called traversable, at the working
+    /// size every frame of a walk shares.
+    traversable_pixels: usize,
 }
 
 impl SceneDecision {
@@ -54,7 +62,7 @@ impl SceneDecision {
         let references = match config.threshold {
             ThresholdRule::Fixed => return Ok(None),
             ThresholdRule::Otsu => Vec::new(),
-            ThresholdRule::NearestNodes | ThresholdRule::OtsuAndNodes => {
+            ThresholdRule::NearestNodes | ThresholdRule::OtsuAndNodes | ThresholdRule::LevelsByShare => {
                 references(config, memory, learner, gate, rng)?
             }
         };
@@ -83,6 +91,7 @@ impl SceneDecision {
                 let gated_otsu = gated.as_ref().and_then(|g| otsu(g.values()));
                 (mean_of(&[otsu(plain.values()), plain_nodes]), mean_of(&[gated_otsu, gated_nodes]))
             }
+            ThresholdRule::LevelsByShare => self.share_thresholds(features, &plain, gated.as_ref())?,
         };
         let apply = |map: ScoreMap, threshold: Option<f32>| match threshold {
             Some(t) => recentre(&map, self.config.bounded(t)),
@@ -103,17 +112,36 @@ impl SceneDecision {
         plain: &ScoreMap,
         gated: Option<&ScoreMap>,
     ) -> Result<(Option<f32>, Option<f32>)> {
-        let reported = if self.gating { gated.unwrap_or(plain) } else { plain };
-        let nearest = self.nearest(features, reported)?;
+        let nearest = self.nearest(features, plain, gated)?;
         let mut plain_pairs: Vec<(f32, bool)> = nearest.iter().flat_map(|r| r.plain.iter().copied()).collect();
         let mut gated_pairs: Vec<(f32, bool)> =
             nearest.iter().filter_map(|r| r.gated.as_ref()).flatten().copied().collect();
         Ok((best_split(&mut plain_pairs), best_split(&mut gated_pairs)))
     }
 
-    /// The `neighbours` references nearest the scene of an image with `features` and
-    /// `reported` scores.
-    fn nearest(&self, features: &FeatureMap, reported: &ScoreMap) -> Result<Vec<&Reference>> {
+    /// The thresholds of the plain and gated maps among each map's own splits that call
+    /// the share of the image traversable nearest the nearest nodes' masks' share.
+    fn share_thresholds(
+        &self,
+        features: &FeatureMap,
+        plain: &ScoreMap,
+        gated: Option<&ScoreMap>,
+    ) -> Result<(Option<f32>, Option<f32>)> {
+        let nearest = self.nearest(features, plain, gated)?;
+        if nearest.is_empty() {
+            return Ok((None, None));
+        }
+        let pixels = (features.width() * features.height()).max(1) as f64;
+        let share =
+            nearest.iter().map(|r| (r.traversable_pixels as f64 / pixels).min(1.0)).sum::<f64>() / nearest.len() as f64;
+        let choose = |map: &ScoreMap| nearest_share(map.values(), &split_candidates(map.values()), share);
+        Ok((choose(plain), gated.and_then(choose)))
+    }
+
+    /// The `neighbours` references nearest the scene of an image with `features` and the
+    /// `plain` and `gated` maps (V is read from the reported one).
+    fn nearest(&self, features: &FeatureMap, plain: &ScoreMap, gated: Option<&ScoreMap>) -> Result<Vec<&Reference>> {
+        let reported = if self.gating { gated.unwrap_or(plain) } else { plain };
         let values = reported.values();
         let cut = if values.iter().any(|&v| v >= DECISION_THRESHOLD) || values.is_empty() {
             DECISION_THRESHOLD
@@ -175,6 +203,7 @@ fn references(
             scene: Gaussian::of(&node.stats, SIGMA_FLOOR),
             plain: pairs(scores.values()),
             gated,
+            traversable_pixels: node.stats.pixel_count,
         });
     }
     Ok(references)

@@ -10,7 +10,6 @@ use std::time::Instant;
 
 use imost_core::confidence::Calibration;
 use imost_core::config::{Components, PipelineConfig};
-use imost_core::decision::ThresholdRule;
 use imost_core::resolution::ResolutionConfig;
 use imost_core::{ConfigError, Error, Result, RgbImage, ScoreMap};
 
@@ -97,7 +96,7 @@ impl LivePredictor {
     /// The variant `config` with the weights of `weights` (a run's `learner.safetensors`)
     /// and the calibration of the `predictor.json` beside them.
     pub fn load(config: &PipelineConfig, weights: &Path) -> Result<Self> {
-        if matches!(config.decision.threshold, ThresholdRule::NearestNodes | ThresholdRule::OtsuAndNodes) {
+        if config.decision.threshold.reads_nodes() {
             return Err(ConfigError::invalid(
                 "decision.threshold",
                 "a threshold from the memory's nodes needs the memory, which prediction from weights does not \

@@ -229,15 +229,16 @@ fn a_threshold_that_follows_the_scene_changes_the_decision_and_nothing_learnt() 
         ("otsu", "threshold = \"otsu\""),
         ("nearest_nodes", "threshold = \"nearest_nodes\""),
         ("nearest_nodes_before", "threshold = \"nearest_nodes\"\nbefore_refiner = true"),
+        ("levels_by_share", "threshold = \"levels_by_share\""),
         ("otsu_before", "threshold = \"otsu\"\nbefore_refiner = true"),
     ]
     .into_iter()
     .map(|(name, decision)| (name, run_as(name, decision)))
     .collect();
     // Decided before the refiner (033): the same learner, another decision.
-    let (otsu, before) = (&decided[0].1.0, &decided[3].1.0);
+    let (otsu, before) = (&decided[0].1.0, &decided[4].1.0);
     assert_ne!(before.overall.iou, otsu.overall.iou, "deciding before the refiner moved the decision");
-    for (rule, (decided, weights)) in &decided[..3] {
+    for (rule, (decided, weights)) in &decided[..4] {
         assert_eq!(weights, &fixed_weights, "{rule}: the decision is not part of training");
         assert_eq!((&decided.stream, &decided.memory), (&fixed.stream, &fixed.memory), "{rule}");
         assert_ne!(decided.overall.iou, fixed.overall.iou, "{rule}: the decision moved");

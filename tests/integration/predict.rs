@@ -60,6 +60,8 @@ fn a_run_s_weights_predict_a_picture_as_the_run_did_at_any_size_and_bad_runs_are
     let nodes = default_config(|t| t.replace("threshold = \"otsu\"", "threshold = \"nearest_nodes\""));
     let message = LivePredictor::load(&nodes, &weights).unwrap_err().to_string();
     assert!(message.contains("decision.threshold") && message.contains("needs the memory"), "{message}");
+    let shares = default_config(|t| t.replace("threshold = \"otsu\"", "threshold = \"levels_by_share\""));
+    assert!(LivePredictor::load(&shares, &weights).unwrap_err().to_string().contains("needs the memory"));
     let bare = dir.path().join("bare");
     std::fs::create_dir_all(&bare).unwrap();
     std::fs::copy(&weights, bare.join("learner.safetensors")).unwrap();

@@ -28,6 +28,12 @@ pub struct LabTextureConfig {
     pub energy_window: f32,
     /// σ (pixels) of the window of the local L* contrast channel; 0 drops it. Default 8.0.
     pub contrast_scale: f32,
+    /// Append, for every channel above, its mean over the whole image: the same for every
+    /// pixel of a frame, a summary of the scene it sits in, so that one learner can call
+    /// a surface ground in one scene and not in another (docs/experiments/036). Default
+    /// false.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub image_context: bool,
 }
 
 impl Default for LabTextureConfig {
@@ -37,6 +43,7 @@ impl Default for LabTextureConfig {
             texture_scales: vec![2.0, 4.0, 8.0],
             energy_window: 2.0,
             contrast_scale: 8.0,
+            image_context: false,
         }
     }
 }
@@ -105,7 +112,8 @@ impl LabTexture {
 
 impl FeatureExtractor for LabTexture {
     fn channels(&self) -> usize {
-        self.groups().into_iter().map(Group::channels).sum()
+        let own: usize = self.groups().into_iter().map(Group::channels).sum();
+        if self.config.image_context { 2 * own } else { own }
     }
 
     fn extract(&self, image: &RgbImage) -> Result<FeatureMap> {
@@ -117,7 +125,8 @@ impl FeatureExtractor for LabTexture {
         // channels of the map: the output order is the groups' order whatever the
         // scheduling.
         let pixels = width * height;
-        let channels: usize = groups.iter().map(|g| g.channels()).sum();
+        let own: usize = groups.iter().map(|g| g.channels()).sum();
+        let channels = self.channels();
         let mut data = vec![0.0f32; channels * pixels];
         if pixels == 0 {
             // Nothing to smooth (and no plane to split the map into).
@@ -134,6 +143,13 @@ impl FeatureExtractor for LabTexture {
             .par_iter()
             .zip(outputs)
             .for_each(|(group, out)| group.write(&lab, width, height, config.energy_window, out));
+        if config.image_context {
+            let (planes, context) = data.split_at_mut(own * pixels);
+            for (plane, out) in planes.chunks_exact(pixels).zip(context.chunks_exact_mut(pixels)) {
+                let mean = plane.iter().map(|&v| f64::from(v)).sum::<f64>() / pixels as f64;
+                out.fill(mean as f32);
+            }
+        }
         FeatureMap::new(channels, height, width, data)
     }
 }
@@ -263,6 +279,25 @@ mod tests {
         for c in 6..19 {
             assert!(map.channel(c).iter().all(|v| v.abs() < 1e-4), "channel {c}");
         }
+    }
+
+    #[test]
+    fn the_image_context_is_each_channel_s_mean_on_every_pixel() {
+        let image = RgbImage::from_fn(24, 16, |x, y| Rgb([(x * 10) as u8, (y * 15) as u8, 60]));
+        let plain = extractor().extract(&image).unwrap();
+        let with = LabTexture::new(LabTextureConfig { image_context: true, ..Default::default() });
+        assert_eq!(with.channels(), 38);
+        let map = with.extract(&image).unwrap();
+        assert_eq!((map.channels(), map.height(), map.width()), (38, 16, 24));
+        for c in 0..19 {
+            assert_eq!(map.channel(c), plain.channel(c), "the descriptor's own channels are unchanged: {c}");
+            let mean = plain.channel(c).iter().map(|&v| f64::from(v)).sum::<f64>() / (24.0 * 16.0);
+            assert!(map.channel(19 + c).iter().all(|&v| (f64::from(v) - mean).abs() < 1e-5), "channel {c}");
+        }
+        // The key stays out of a config that does not set it, so resolved configs and
+        // the runs they name are unchanged.
+        let text = toml::to_string(&LabTextureConfig::default()).unwrap();
+        assert!(!text.contains("image_context"), "{text}");
     }
 
     #[test]

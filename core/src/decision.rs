@@ -220,7 +220,10 @@ pub fn otsu_split(values: &[f32]) -> Option<OtsuSplit> {
     Some(OtsuSplit { threshold: (best_bin + 1) as f32 / BINS as f32, lower_mean: means.0, upper_mean: means.1 })
 }
 
-/// A 256-bin histogram of `values` clamped to [0, 1] (non-finite ones left out).
+/// The bins of every histogram of scores here: Otsu's two- and three-class splits.
+const HISTOGRAM_BINS: usize = 256;
+
+/// A histogram of `values` clamped to [0, 1] (non-finite ones left out).
 fn histogram(values: &[f32]) -> [u64; HISTOGRAM_BINS] {
     let mut histogram = [0u64; HISTOGRAM_BINS];
     for &v in values.iter().filter(|v| v.is_finite()) {
@@ -228,8 +231,6 @@ fn histogram(values: &[f32]) -> [u64; HISTOGRAM_BINS] {
     }
     histogram
 }
-
-const HISTOGRAM_BINS: usize = 256;
 
 /// Otsu's split of `values` in [0, 1] into three classes: the two thresholds (lower
 /// first) of a 256-bin histogram with the largest between-class variance, each class

@@ -151,6 +151,13 @@ pub struct OnlineConfig {
     /// what is known when one more comes. Default 256, a bound on the session's memory
     /// (each waiting frame keeps its features).
     pub max_waiting_frames: usize,
+    /// Give the learner the look of the scene's ground beside each pixel's features: a
+    /// node's samples carry its own statistics' mean V (the ground it was annotated on),
+    /// and an image is predicted with the V of the memory node whose frame looks most like
+    /// it (docs/experiments/038). The learner then has twice the extractor's channels.
+    /// Default false.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub ground_context: bool,
 }
 
 impl Default for OnlineConfig {
@@ -164,6 +171,7 @@ impl Default for OnlineConfig {
             final_steps: 0,
             supervision_timeout_s: 30.0,
             max_waiting_frames: 256,
+            ground_context: false,
         }
     }
 }
@@ -311,10 +319,12 @@ impl PipelineConfig {
         Ok(copy)
     }
 
-    /// A second learner of this config for `feature_channels` inputs, initialised as
-    /// [`build`](Self::build)'s is: the live session predicts on it.
+    /// A second learner of this config for feature maps of `feature_channels` channels,
+    /// initialised as [`build`](Self::build)'s is: the live session predicts on it. With
+    /// `online.ground_context` it takes twice as many inputs.
     pub fn build_learner(&self, feature_channels: usize) -> Result<Box<dyn Learner>, ConfigError> {
-        let ctx = BuildContext { seed: self.seed, feature_channels };
+        let inputs = if self.online.ground_context { 2 * feature_channels } else { feature_channels };
+        let ctx = BuildContext { seed: self.seed, feature_channels: inputs };
         self.learner.build(&ctx).map_err(|e| e.in_table("learner"))
     }
 
@@ -325,7 +335,7 @@ impl PipelineConfig {
         Ok(Components {
             annotator: Arc::from(self.annotator.build(&ctx).map_err(|e| e.in_table("annotator"))?),
             memory: self.memory.build(&ctx).map_err(|e| e.in_table("memory"))?,
-            learner: self.learner.build(&ctx).map_err(|e| e.in_table("learner"))?,
+            learner: self.build_learner(ctx.feature_channels)?,
             refiner: match &self.refiner {
                 Some(refiner) => Some(Arc::from(refiner.build(&ctx).map_err(|e| e.in_table("refiner"))?)),
                 None => None,

@@ -42,6 +42,26 @@ impl FeatureMap {
         self.width
     }
 
+    /// This map with `constants.len()` channels more, each holding its value on every
+    /// pixel (a context the same for the whole image).
+    pub fn with_constant_channels(&self, constants: &[f32]) -> FeatureMap {
+        let plane = self.pixel_count();
+        let mut data = Vec::with_capacity(self.data.len() + constants.len() * plane);
+        data.extend_from_slice(&self.data);
+        for &value in constants {
+            data.extend(std::iter::repeat_n(value, plane));
+        }
+        Self { channels: self.channels + constants.len(), height: self.height, width: self.width, data }
+    }
+
+    /// Each channel's mean over the pixels (zeros for an empty map).
+    pub fn channel_means(&self) -> Vec<f32> {
+        let plane = self.pixel_count().max(1) as f64;
+        (0..self.channels)
+            .map(|c| (self.channel(c).iter().map(|&v| f64::from(v)).sum::<f64>() / plane) as f32)
+            .collect()
+    }
+
     /// Number of pixels, H·W.
     pub fn pixel_count(&self) -> usize {
         self.height * self.width

@@ -11,6 +11,8 @@
 //! share of the image traversable.
 
 use imost_core::confidence::{Calibration, Ramp};
+
+use crate::context::GroundContext;
 use imost_core::decision::{
     DecisionConfig, ThresholdRule, best_split, mean_of, nearest_share, recentre, split_candidates,
 };
@@ -33,6 +35,8 @@ pub struct SceneDecision {
     /// Whether the gated map is the reported one (its pixels give an image's V).
     gating: bool,
     references: Vec<Reference>,
+    /// The ground context each image is predicted with (`online.ground_context`).
+    context: Option<GroundContext>,
 }
 
 /// One memory node as `nearest_nodes` reads it.
@@ -49,24 +53,32 @@ struct Reference {
 }
 
 impl SceneDecision {
-    /// The decision for `config` on the memory and learner as they are now; `None` for
-    /// the fixed 0.5. `gate` is the confidence calibration the maps are gated with.
+    /// The decision for `config` on the memory and learner as they are now, with the
+    /// ground context drawn from the memory when `ground_context`; `None` for the fixed
+    /// 0.5 without a context. `gate` is the confidence calibration the maps are gated with.
     pub fn calibrate(
         config: &DecisionConfig,
         memory: &dyn Memory,
         learner: &dyn Learner,
         gate: Option<(Calibration, Ramp)>,
         gating: bool,
+        ground_context: bool,
         rng: &mut dyn RngCore,
     ) -> Result<Option<Self>> {
         let references = match config.threshold {
-            ThresholdRule::Fixed => return Ok(None),
-            ThresholdRule::Otsu => Vec::new(),
+            ThresholdRule::Fixed if !ground_context => return Ok(None),
+            ThresholdRule::Fixed | ThresholdRule::Otsu => Vec::new(),
             ThresholdRule::NearestNodes | ThresholdRule::OtsuAndNodes | ThresholdRule::LevelsByShare => {
                 references(config, memory, learner, gate, rng)?
             }
         };
-        Ok(Some(Self { config: config.clone(), gating, references }))
+        let context = ground_context.then(|| GroundContext::draw(memory, config.calibration_nodes, rng));
+        Ok(Some(Self { config: config.clone(), gating, references, context }))
+    }
+
+    /// The ground context images are predicted with, if the variant has one.
+    pub fn context(&self) -> Option<&GroundContext> {
+        self.context.as_ref()
     }
 
     /// Whether the threshold is chosen and applied before the refiner.

@@ -6,6 +6,7 @@
 //! plugins the binary links.
 
 pub mod checkpoint;
+pub mod context;
 pub mod decision;
 pub mod overlay;
 pub mod predict;

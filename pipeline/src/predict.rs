@@ -104,6 +104,13 @@ impl LivePredictor {
             )
             .into());
         }
+        if config.online.ground_context {
+            return Err(ConfigError::invalid(
+                "online.ground_context",
+                "the ground context is read from the memory's nodes, which prediction from weights does not keep",
+            )
+            .into());
+        }
         let mut components = config.build()?;
         components.learner.load(weights)?;
         let state_path: PathBuf = weights.with_file_name(PREDICTOR_FILE);

@@ -223,13 +223,22 @@ impl Learning {
             self.stage_seconds.learn += started.elapsed().as_secs_f64();
             return Ok(());
         }
+        let stats = NodeStats::of_traversable(features, mask)?;
+        // With a ground context the samples carry the node's own V beside each pixel's
+        // features, as a prediction carries its nearest node's (`SceneDecision`).
+        let samples = if self.online.ground_context {
+            let with_context = features.with_constant_channels(&stats.mean);
+            PixelSamples::draw(&with_context, mask, self.online.pixels_per_node, &mut self.node_rng)?
+        } else {
+            PixelSamples::draw(features, mask, self.online.pixels_per_node, &mut self.node_rng)?
+        };
         let node = ImageNode {
             id: info.id,
             scene: info.scene.clone(),
             world_from_base: info.world_from_base,
             travel_m: info.travel_m,
-            stats: NodeStats::of_traversable(features, mask)?,
-            samples: PixelSamples::draw(features, mask, self.online.pixels_per_node, &mut self.node_rng)?,
+            stats,
+            samples,
         };
         self.offered += 1;
         for event in memory.insert(node) {
@@ -1152,11 +1161,12 @@ fn learn_one(
 }
 
 /// The calibration's gate and the decision threshold of `state`'s memory and learner now
-/// (none while the memory is empty).
+/// (none while the memory is empty, but for a ground context of zeros).
 fn gate_and_decision(config: &PipelineConfig, state: &LearnState) -> Result<(Option<Gate>, Option<SceneDecision>)> {
     let (memory, learner) = (state.memory.as_ref(), state.learner.as_ref());
     if memory.is_empty() {
-        return Ok((None, None));
+        let decision = if config.online.ground_context { decide(config, memory, learner, None)? } else { None };
+        return Ok((None, decision));
     }
     let calibration = if config.confidence.gate { calibrate(config, memory, learner)? } else { None };
     let decision = decide(config, memory, learner, calibration)?;

@@ -385,6 +385,9 @@ struct Forward {
 
 /// The learner's forward pass over `features` (one pass for both maps when gating).
 fn forward(predictor: Predictor, features: &FeatureMap, gate: Option<Gate>) -> Result<Forward> {
+    // With a ground context the learner reads it beside the features (crate::context).
+    let with_context = predictor.decision.and_then(|d| d.context()).map(|context| context.apply(features));
+    let features = with_context.as_ref().unwrap_or(features);
     match gate {
         Some(Gate { calibration, ramp }) => {
             let (scores, errors) = predictor.learner.predict_with_reconstruction(features)?;
@@ -596,6 +599,7 @@ pub(crate) fn decide(
         learner,
         calibration.map(|c| (c, config.confidence.ramp())),
         config.confidence.gate && calibration.is_some(),
+        config.online.ground_context,
         &mut rng_for(config.seed, "decision.calibrate"),
     )
 }

@@ -679,7 +679,7 @@ mod scene_decision {
         };
         let mut rng = imost::core::init::rng_for(0, "test");
         let decision =
-            SceneDecision::calibrate(&config, &memory, &FirstChannel, None, false, &mut rng).unwrap().unwrap();
+            SceneDecision::calibrate(&config, &memory, &FirstChannel, None, false, false, &mut rng).unwrap().unwrap();
         for (features, mask) in [&dim, &bright] {
             let plain = FirstChannel.predict(features).unwrap();
             let (decided, gated) = decision.decide(features, plain, None).unwrap();
@@ -689,6 +689,38 @@ mod scene_decision {
             assert_eq!(called, truth, "scores {:?}", decided.values());
         }
         let fixed = DecisionConfig::default();
-        assert!(SceneDecision::calibrate(&fixed, &memory, &FirstChannel, None, false, &mut rng).unwrap().is_none());
+        assert!(
+            SceneDecision::calibrate(&fixed, &memory, &FirstChannel, None, false, false, &mut rng).unwrap().is_none()
+        );
+        // A ground context needs the decision's draw even at the fixed 0.5.
+        let with_context = SceneDecision::calibrate(&fixed, &memory, &FirstChannel, None, false, true, &mut rng);
+        assert!(with_context.unwrap().is_some_and(|d| d.context().is_some()));
     }
+}
+
+/// The ground context (ledger 038): the learner takes the extractor's channels twice, a
+/// run goes through and predicts otherwise than without it, and prediction from weights,
+/// which keeps no memory to read the context from, refuses it by name.
+#[test]
+fn a_ground_context_widens_the_learner_and_moves_the_prediction() {
+    let dir = tempfile::tempdir().unwrap();
+    let walk = Walk::open(&tiny_walk(dir.path())).unwrap();
+    let shipped = std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap();
+    let text = shipped.replace("steps_per_frame = 2", "steps_per_frame = 2\nground_context = true");
+    assert_ne!(text, shipped);
+    let config = PipelineConfig::from_toml(&text, "ground-context.toml").unwrap();
+    let components = config.build().unwrap();
+    let channels = components.extractor.channels();
+    let zeros = |c| imost::core::FeatureMap::zeros(c, 2, 3);
+    assert!(components.learner.predict(&zeros(2 * channels)).is_ok());
+    assert!(components.learner.predict(&zeros(channels)).is_err(), "the learner reads the context too");
+    let with = run(&config, &walk, &RunOptions::quiet(dir.path().join("with"))).unwrap().without_timing();
+    let plain = PipelineConfig::from_toml(&shipped, "imost-embedded.toml").unwrap();
+    let without = run(&plain, &walk, &RunOptions::quiet(dir.path().join("without"))).unwrap().without_timing();
+    assert_eq!(with.memory.nodes, without.memory.nodes, "the memory clusters the same statistics");
+    assert_ne!(with.overall.iou, without.overall.iou, "the context moved the prediction");
+    assert!(with.overall.miou.is_some_and(|m| (0.0..=1.0).contains(&m)));
+    let weights = dir.path().join("with/learner.safetensors");
+    let message = imost::pipeline::LivePredictor::load(&config, &weights).unwrap_err().to_string();
+    assert!(message.contains("online.ground_context"), "{message}");
 }

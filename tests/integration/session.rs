@@ -112,3 +112,30 @@ fn a_live_session_learns_and_scores_what_the_walk_runner_does_refuses_bad_frames
         Session::resume(&other, walk.meta.clone(), &saved, SessionOptions::default()).unwrap_err().to_string();
     assert!(message.contains("state.json") && message.contains("another config"), "{message}");
 }
+
+/// With a ground context (ledger 038) the live session predicts from its first frame,
+/// while its memory is empty (a context of zeros), and after learning it scores the test
+/// frames as the walk runner does.
+#[test]
+fn a_live_session_with_a_ground_context_predicts_before_and_after_it_learns() {
+    let dir = tempfile::tempdir().unwrap();
+    let walk = Walk::open(&tiny_walk(dir.path())).unwrap();
+    let text = std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap();
+    let config = PipelineConfig::from_toml(
+        &text.replace("steps_per_frame = 2", "steps_per_frame = 2\nground_context = true"),
+        "c",
+    )
+    .unwrap();
+    assert!(config.online.ground_context);
+    let report = run(&config, &walk, &RunOptions::quiet(dir.path().join("run"))).unwrap();
+    let mut session = Session::new(&config, walk.meta.clone(), SessionOptions::default()).unwrap();
+    for frame in walk.train_frames() {
+        let image = walk.load_image(frame).unwrap();
+        let prediction = session.observe(&image, frame.world_from_base, frame.timestamp_s).unwrap();
+        assert!(prediction.traversability.values().iter().all(|v| (0.0..=1.0).contains(v)));
+    }
+    session.flush().unwrap();
+    session.settle().unwrap();
+    let metrics = scored(&mut session, &walk);
+    assert_eq!(metrics.miou, report.overall.miou);
+}

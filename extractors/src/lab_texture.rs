@@ -126,11 +126,10 @@ impl FeatureExtractor for LabTexture {
         // scheduling.
         let pixels = width * height;
         let own: usize = groups.iter().map(|g| g.channels()).sum();
-        let channels = self.channels();
-        let mut data = vec![0.0f32; channels * pixels];
+        let mut data = vec![0.0f32; own * pixels];
         if pixels == 0 {
             // Nothing to smooth (and no plane to split the map into).
-            return FeatureMap::new(channels, height, width, data);
+            return FeatureMap::new(self.channels(), height, width, Vec::new());
         }
         let mut outputs = Vec::with_capacity(groups.len());
         let mut rest = data.as_mut_slice();
@@ -143,14 +142,8 @@ impl FeatureExtractor for LabTexture {
             .par_iter()
             .zip(outputs)
             .for_each(|(group, out)| group.write(&lab, width, height, config.energy_window, out));
-        if config.image_context {
-            let (planes, context) = data.split_at_mut(own * pixels);
-            for (plane, out) in planes.chunks_exact(pixels).zip(context.chunks_exact_mut(pixels)) {
-                let mean = plane.iter().map(|&v| f64::from(v)).sum::<f64>() / pixels as f64;
-                out.fill(mean as f32);
-            }
-        }
-        FeatureMap::new(channels, height, width, data)
+        let map = FeatureMap::new(own, height, width, data)?;
+        Ok(if config.image_context { map.with_constant_channels(&map.channel_means()) } else { map })
     }
 }
 

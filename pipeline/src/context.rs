@@ -6,8 +6,7 @@
 //! frame looks most like it. The choice reads the image's mean features, not its
 //! prediction, so it needs no first pass.
 
-use imost_core::{FeatureMap, ImageNode, Label, Memory};
-use rand::RngCore;
+use imost_core::{FeatureMap, ImageNode, Label};
 
 /// Memory nodes as the context reads them, drawn once per evaluation.
 #[derive(Debug, Default)]
@@ -26,16 +25,9 @@ struct Entry {
 }
 
 impl GroundContext {
-    /// The distinct nodes of `draws` draws from `memory` (its own sampling).
-    pub fn draw(memory: &dyn Memory, draws: usize, rng: &mut dyn RngCore) -> Self {
-        let mut drawn = memory.sample(draws, rng);
-        drawn.sort_by_key(|node| node.id);
-        drawn.dedup_by_key(|node| node.id);
-        Self::of(drawn)
-    }
-
-    /// The context of these nodes (those with no traversable pixel left out).
-    fn of<'a>(nodes: impl IntoIterator<Item = &'a ImageNode>) -> Self {
+    /// The context of these nodes (those with no traversable pixel left out), drawn from
+    /// the memory with [`crate::decision::distinct_nodes`].
+    pub(crate) fn of<'a>(nodes: impl IntoIterator<Item = &'a ImageNode>) -> Self {
         Self { entries: nodes.into_iter().filter(|n| n.stats.pixel_count > 0).map(Entry::of).collect() }
     }
 

@@ -17,7 +17,7 @@ use imost_core::decision::{
     DecisionConfig, ThresholdRule, best_split, mean_of, nearest_share, recentre, split_candidates,
 };
 use imost_core::metrics::DECISION_THRESHOLD;
-use imost_core::{FeatureMap, Label, Learner, Mask, Memory, NodeStats, Result, ScoreMap};
+use imost_core::{FeatureMap, ImageNode, Label, Learner, Mask, Memory, NodeStats, Result, ScoreMap};
 use imost_memories::divergence::{Gaussian, Reduction, symmetric_kl};
 use rand::RngCore;
 
@@ -43,7 +43,8 @@ pub struct SceneDecision {
 #[derive(Debug)]
 struct Reference {
     scene: Gaussian,
-    /// (score, traversable) of the node's labelled pixels, in the plain map.
+    /// (score, traversable) of the node's labelled pixels, in the plain map (empty for a
+    /// rule that reads no scores).
     plain: Vec<(f32, bool)>,
     /// The same in the gated map, when there is a gate.
     gated: Option<Vec<(f32, bool)>>,
@@ -68,11 +69,13 @@ impl SceneDecision {
         let references = match config.threshold {
             ThresholdRule::Fixed if !ground_context => return Ok(None),
             ThresholdRule::Fixed | ThresholdRule::Otsu => Vec::new(),
-            ThresholdRule::NearestNodes | ThresholdRule::OtsuAndNodes | ThresholdRule::LevelsByShare => {
-                references(config, memory, learner, gate, rng)?
+            // `levels_by_share` reads the nodes' V and masks, not their pixels' scores.
+            ThresholdRule::LevelsByShare => references(config, memory, None, rng)?,
+            ThresholdRule::NearestNodes | ThresholdRule::OtsuAndNodes => {
+                references(config, memory, Some((learner, gate)), rng)?
             }
         };
-        let context = ground_context.then(|| GroundContext::draw(memory, config.calibration_nodes, rng));
+        let context = ground_context.then(|| GroundContext::of(distinct_nodes(memory, config.calibration_nodes, rng)));
         Ok(Some(Self { config: config.clone(), gating, references, context }))
     }
 
@@ -97,13 +100,16 @@ impl SceneDecision {
         let thresholds = match self.config.threshold {
             ThresholdRule::Fixed => return Ok((plain, gated)),
             ThresholdRule::Otsu => (otsu(plain.values()), gated.as_ref().and_then(|g| otsu(g.values()))),
-            ThresholdRule::NearestNodes => self.node_thresholds(features, &plain, gated.as_ref())?,
+            ThresholdRule::NearestNodes => node_thresholds(&self.nearest(features, &plain, gated.as_ref())?),
             ThresholdRule::OtsuAndNodes => {
-                let (plain_nodes, gated_nodes) = self.node_thresholds(features, &plain, gated.as_ref())?;
+                let (plain_nodes, gated_nodes) = node_thresholds(&self.nearest(features, &plain, gated.as_ref())?);
                 let gated_otsu = gated.as_ref().and_then(|g| otsu(g.values()));
                 (mean_of(&[otsu(plain.values()), plain_nodes]), mean_of(&[gated_otsu, gated_nodes]))
             }
-            ThresholdRule::LevelsByShare => self.share_thresholds(features, &plain, gated.as_ref())?,
+            ThresholdRule::LevelsByShare => {
+                let nearest = self.nearest(features, &plain, gated.as_ref())?;
+                share_thresholds(&nearest, features.pixel_count(), &plain, gated.as_ref())
+            }
         };
         let apply = |map: ScoreMap, threshold: Option<f32>| match threshold {
             Some(t) => recentre(&map, self.config.bounded(t)),
@@ -114,40 +120,6 @@ impl SceneDecision {
             None => None,
         };
         Ok((apply(plain, thresholds.0)?, gated))
-    }
-
-    /// The thresholds of the plain and gated maps that best split the labelled pixels of
-    /// the nodes nearest the image's scene.
-    fn node_thresholds(
-        &self,
-        features: &FeatureMap,
-        plain: &ScoreMap,
-        gated: Option<&ScoreMap>,
-    ) -> Result<(Option<f32>, Option<f32>)> {
-        let nearest = self.nearest(features, plain, gated)?;
-        let mut plain_pairs: Vec<(f32, bool)> = nearest.iter().flat_map(|r| r.plain.iter().copied()).collect();
-        let mut gated_pairs: Vec<(f32, bool)> =
-            nearest.iter().filter_map(|r| r.gated.as_ref()).flatten().copied().collect();
-        Ok((best_split(&mut plain_pairs), best_split(&mut gated_pairs)))
-    }
-
-    /// The thresholds of the plain and gated maps among each map's own splits that call
-    /// the share of the image traversable nearest the nearest nodes' masks' share.
-    fn share_thresholds(
-        &self,
-        features: &FeatureMap,
-        plain: &ScoreMap,
-        gated: Option<&ScoreMap>,
-    ) -> Result<(Option<f32>, Option<f32>)> {
-        let nearest = self.nearest(features, plain, gated)?;
-        if nearest.is_empty() {
-            return Ok((None, None));
-        }
-        let pixels = (features.width() * features.height()).max(1) as f64;
-        let share =
-            nearest.iter().map(|r| (r.traversable_pixels as f64 / pixels).min(1.0)).sum::<f64>() / nearest.len() as f64;
-        let choose = |map: &ScoreMap| nearest_share(map.values(), &split_candidates(map.values()), share);
-        Ok((choose(plain), gated.and_then(choose)))
     }
 
     /// The `neighbours` references nearest the scene of an image with `features` and the
@@ -174,17 +146,54 @@ impl SceneDecision {
     }
 }
 
-/// The distinct nodes of `calibration_nodes` draws, each with its labelled pixels scored.
+/// The thresholds of the plain and gated maps that best split the labelled pixels of
+/// the `nearest` nodes.
+fn node_thresholds(nearest: &[&Reference]) -> (Option<f32>, Option<f32>) {
+    let mut plain_pairs: Vec<(f32, bool)> = nearest.iter().flat_map(|r| r.plain.iter().copied()).collect();
+    let mut gated_pairs: Vec<(f32, bool)> =
+        nearest.iter().filter_map(|r| r.gated.as_ref()).flatten().copied().collect();
+    (best_split(&mut plain_pairs), best_split(&mut gated_pairs))
+}
+
+/// The thresholds of the plain and gated maps (of `pixels` pixels) among each map's own
+/// splits that call the share of the image traversable nearest the `nearest` nodes'
+/// masks' share.
+fn share_thresholds(
+    nearest: &[&Reference],
+    pixels: usize,
+    plain: &ScoreMap,
+    gated: Option<&ScoreMap>,
+) -> (Option<f32>, Option<f32>) {
+    if nearest.is_empty() {
+        return (None, None);
+    }
+    let pixels = pixels.max(1) as f64;
+    let share =
+        nearest.iter().map(|r| (r.traversable_pixels as f64 / pixels).min(1.0)).sum::<f64>() / nearest.len() as f64;
+    let choose = |map: &ScoreMap| nearest_share(map.values(), &split_candidates(map.values()), share);
+    (choose(plain), gated.and_then(choose))
+}
+
+/// The distinct nodes of `draws` draws from `memory` (its own sampling), in id order.
+pub(crate) fn distinct_nodes<'m>(memory: &'m dyn Memory, draws: usize, rng: &mut dyn RngCore) -> Vec<&'m ImageNode> {
+    let mut drawn = memory.sample(draws, rng);
+    drawn.sort_by_key(|node| node.id);
+    drawn.dedup_by_key(|node| node.id);
+    drawn
+}
+
+/// The learner that scores a reference's labelled pixels, and the gate of the gated map.
+type Scoring<'a> = (&'a dyn Learner, Option<(Calibration, Ramp)>);
+
+/// The distinct nodes of `calibration_nodes` draws; with `scoring`'s learner (and gate),
+/// each with its labelled pixels scored.
 fn references(
     config: &DecisionConfig,
     memory: &dyn Memory,
-    learner: &dyn Learner,
-    gate: Option<(Calibration, Ramp)>,
+    scoring: Option<Scoring>,
     rng: &mut dyn RngCore,
 ) -> Result<Vec<Reference>> {
-    let mut drawn = memory.sample(config.calibration_nodes, rng);
-    drawn.sort_by_key(|node| node.id);
-    drawn.dedup_by_key(|node| node.id);
+    let drawn = distinct_nodes(memory, config.calibration_nodes, rng);
     let mut references = Vec::with_capacity(drawn.len());
     for node in drawn.into_iter().filter(|n| n.stats.pixel_count > 0) {
         let samples = &node.samples;
@@ -199,21 +208,28 @@ fn references(
         if kept.is_empty() {
             continue;
         }
-        let rows = kept.iter().map(|&(i, _)| &samples.features()[i * channels..(i + 1) * channels]);
-        let map = FeatureMap::from_pixel_rows(channels, rows)?;
-        let scores = learner.predict(&map)?;
-        let pairs = |values: &[f32]| values.iter().zip(&kept).map(|(&s, &(_, t))| (s, t)).collect::<Vec<_>>();
-        let gated = match gate {
-            Some((calibration, ramp)) => {
-                let confidence = calibration.confidence_map(&learner.reconstruction_error(&map)?, ramp)?;
-                let values: Vec<f32> = scores.values().iter().zip(confidence.values()).map(|(p, c)| p * c).collect();
-                Some(pairs(&values))
+        let (plain, gated) = match scoring {
+            None => (Vec::new(), None),
+            Some((learner, gate)) => {
+                let rows = kept.iter().map(|&(i, _)| &samples.features()[i * channels..(i + 1) * channels]);
+                let map = FeatureMap::from_pixel_rows(channels, rows)?;
+                let scores = learner.predict(&map)?;
+                let pairs = |values: &[f32]| values.iter().zip(&kept).map(|(&s, &(_, t))| (s, t)).collect::<Vec<_>>();
+                let gated = match gate {
+                    Some((calibration, ramp)) => {
+                        let confidence = calibration.confidence_map(&learner.reconstruction_error(&map)?, ramp)?;
+                        let values: Vec<f32> =
+                            scores.values().iter().zip(confidence.values()).map(|(p, c)| p * c).collect();
+                        Some(pairs(&values))
+                    }
+                    None => None,
+                };
+                (pairs(scores.values()), gated)
             }
-            None => None,
         };
         references.push(Reference {
             scene: Gaussian::of(&node.stats, SIGMA_FLOOR),
-            plain: pairs(scores.values()),
+            plain,
             gated,
             traversable_pixels: node.stats.pixel_count,
         });

@@ -131,9 +131,11 @@ pub struct ResolutionConfig {
     /// Default `"input"`: every image at its own size. 320, the width every pixel scale
     /// of the shipped variants was chosen at, works a 640×480 camera 4–5× faster but,
     /// measured on the five-scene walk, learns less (docs/experiments/011): a choice
-    /// of speed over quality the user makes.
+    /// of speed over quality the user makes. The shipped `imost-embedded.toml` sets 640
+    /// with nearest sampling, chosen at 1280×960 (docs/experiments/039).
     pub working_width: WorkingWidth,
-    /// Default `area`.
+    /// Default `area`; `nearest` keeps one camera pixel per working pixel, the per-pixel
+    /// noise and grain the pixel scales were chosen on (039).
     pub downscale: Downscale,
     /// Default `working`.
     pub extract_at: ExtractAt,

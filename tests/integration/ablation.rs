@@ -211,24 +211,28 @@ fn a_variant_s_set_resolves_to_the_config_its_keys_spell_out() {
         .unwrap();
         let config = AblationConfig::from_file(&ablation).unwrap();
         let runs = plan(&config, &repo_file("ablations"), &dir.path().join("out")).unwrap();
-        assert!(runs.iter().all(|r| r.variant == "working-640"), "{variant}");
+        assert!(runs.iter().all(|r| r.variant == "annotate-320"), "{variant}");
         runs.into_iter().map(|r| r.config_text).collect()
     };
     let shipped = std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap();
-    let spelled_out = shipped.replace("name = \"imost-embedded\"", "name = \"working-640\"")
-        + "\n[resolution]\nworking_width = 640\n";
-    std::fs::write(dir.path().join("working-640.toml"), spelled_out).unwrap();
-    let candidate = resolved(&format!("config = {:?}", dir.path().join("working-640.toml")));
+    assert!(shipped.contains("\n[resolution]\n"), "the test edits the shipped [resolution] table");
+    let spelled_out = shipped
+        .replace("name = \"imost-embedded\"", "name = \"annotate-320\"")
+        .replace("\n[resolution]\n", "\n[resolution]\nannotate_width = 320\n");
+    std::fs::write(dir.path().join("annotate-320.toml"), spelled_out).unwrap();
+    let candidate = resolved(&format!("config = {:?}", dir.path().join("annotate-320.toml")));
     let quoted = resolved(
-        "config = \"../configs/imost-embedded.toml\"\nset = { name = \"working-640\", \"resolution.working_width\" = 640 }",
+        "config = \"../configs/imost-embedded.toml\"\nset = { name = \"annotate-320\", \"resolution.annotate_width\" = 320 }",
     );
     let nested = resolved(
-        "config = \"../configs/imost-embedded.toml\"\n[variant.set]\nname = \"working-640\"\nresolution = { working_width = 640 }",
+        "config = \"../configs/imost-embedded.toml\"\n[variant.set]\nname = \"annotate-320\"\nresolution = { annotate_width = 320 }",
     );
     assert_eq!(quoted, candidate);
     assert_eq!(nested, candidate);
-    // Merged key by key: the rest of the shipped config's tables is kept.
-    assert!(candidate[1].contains("working_width = 640") && candidate[1].contains("seed = 1"));
+    // Merged key by key: the rest of the shipped config's tables, its own [resolution]'s
+    // keys among them, is kept.
+    assert!(candidate[1].contains("annotate_width = 320") && candidate[1].contains("seed = 1"));
+    assert!(candidate[0].contains("working_width = 640") && candidate[0].contains("downscale = \"nearest\""));
     assert!(candidate[0].contains("grow_distance = 0.1") && candidate[0].contains("d_max_m = 5.0"));
 }
 

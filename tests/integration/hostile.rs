@@ -149,7 +149,11 @@ fn every_absurd_config_is_refused_naming_its_key() {
     let base = std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap();
     let knn = std::fs::read_to_string(repo_file("configs/imost-wo-sam.toml")).unwrap();
     let fifo = std::fs::read_to_string(repo_file("configs/imost-wo-idm.toml")).unwrap();
-    let resolution = |value: &str| format!("{base}\n[resolution]\nworking_width = {value}\n");
+    assert!(
+        base.contains("working_width = 640\ndownscale = \"nearest\""),
+        "the cases below edit the shipped [resolution]"
+    );
+    let resolution = |value: &str| base.replace("working_width = 640", &format!("working_width = {value}"));
     let cases: [(&str, String, &str); 18] = [
         ("λ = 0", base.replace("lambda = 1.0", "lambda = 0.0"), "`memory.lambda`: must be a positive number"),
         ("λ < 0", base.replace("lambda = 1.0", "lambda = -1.0"), "`memory.lambda`"),
@@ -179,7 +183,7 @@ fn every_absurd_config_is_refused_naming_its_key() {
         ),
         (
             "unknown downscale",
-            format!("{base}\n[resolution]\ndownscale = \"bicubic\"\n"),
+            base.replace("downscale = \"nearest\"", "downscale = \"bicubic\""),
             "`resolution.downscale`: unknown variant `bicubic`",
         ),
         ("working width 0", resolution("0"), "`resolution.working_width`: must be at least 16 pixels"),

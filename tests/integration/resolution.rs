@@ -3,22 +3,30 @@
 //! prediction is exactly the working-size prediction upsampled.
 
 use imost::core::config::PipelineConfig;
+use imost::core::resolution::{AnnotateWidth, Downscale, ResolutionConfig, WorkingWidth};
 use imost::imaging::resize::{area_image, resize_plane};
 use imost::pipeline::{LivePredictor, RunOptions, run};
 
 use crate::common::{five_scenes_walk, repo_file};
 
-fn default_at(working_width: &str) -> PipelineConfig {
+/// The shipped config with its `[resolution]` table replaced by `resolution`.
+fn default_with(resolution: ResolutionConfig) -> PipelineConfig {
     let text = std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap();
-    let text = format!("{text}\n[resolution]\nworking_width = {working_width}\n");
-    PipelineConfig::from_toml(&text, "imost-embedded.toml").unwrap()
+    let mut config = PipelineConfig::from_toml(&text, "imost-embedded.toml").unwrap();
+    config.resolution = resolution;
+    config
+}
+
+fn default_at(working_width: WorkingWidth, downscale: Downscale) -> PipelineConfig {
+    default_with(ResolutionConfig { working_width, downscale, ..ResolutionConfig::default() })
 }
 
 #[test]
 fn a_wide_walk_is_worked_at_the_working_width_and_predicted_at_its_own() {
     let dir = tempfile::tempdir().unwrap();
     let walk = five_scenes_walk(dir.path(), 160, 120, 0.1);
-    let (halved, native) = (default_at("80"), default_at("\"input\""));
+    let halved = default_at(WorkingWidth::Pixels(80), Downscale::Area);
+    let native = default_at(WorkingWidth::Input, Downscale::Area);
 
     let out = dir.path().join("halved");
     let report = run(&halved, &walk, &RunOptions::quiet(&out)).unwrap();
@@ -42,20 +50,31 @@ fn a_wide_walk_is_worked_at_the_working_width_and_predicted_at_its_own() {
     assert_eq!(dimensions(&overlay), dimensions(&native_overlay));
 
     // The same weights at the input's size, given the downscaled image, predict what the
-    // working-width predictor returns upsampled: bit for bit.
+    // working-width predictor returns upsampled: bit for bit, by area and by nearest
+    // sampling (the shipped config's).
     let weights = out.join("learner.safetensors");
-    let at_width = LivePredictor::load(&halved, &weights).unwrap();
     let at_input = LivePredictor::load(&native, &weights).unwrap();
     let image = walk.load_image(walk.test_frames().next().unwrap()).unwrap();
-    let full = at_width.predict(&image).unwrap();
-    let small = at_input.predict(&area_image(&image, 80, 60)).unwrap();
     let upsampled = |map: &imost::core::ScoreMap| resize_plane(map.values(), map.width(), map.height(), 160, 120);
-    assert_eq!((full.traversability.width(), full.traversability.height()), (160, 120));
-    assert_eq!((small.traversability.width(), small.traversability.height()), (80, 60));
     let same = |a: &[f32], b: &[f32]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
-    assert!(same(full.traversability.values(), &upsampled(&small.traversability)), "the traversability differs");
-    let (full_confidence, small_confidence) = (full.confidence.unwrap(), small.confidence.unwrap());
-    assert!(same(full_confidence.values(), &upsampled(&small_confidence)), "the confidence differs");
+    let nearest = image::imageops::resize(&image, 80, 60, image::imageops::FilterType::Nearest);
+    for (downscale, working_image) in [(Downscale::Area, area_image(&image, 80, 60)), (Downscale::Nearest, nearest)] {
+        let at_width = LivePredictor::load(&default_at(WorkingWidth::Pixels(80), downscale), &weights).unwrap();
+        let full = at_width.predict(&image).unwrap();
+        let small = at_input.predict(&working_image).unwrap();
+        assert_eq!((full.traversability.width(), full.traversability.height()), (160, 120));
+        assert_eq!((small.traversability.width(), small.traversability.height()), (80, 60));
+        let (full_map, small_map) = (full.traversability.values(), upsampled(&small.traversability));
+        assert!(same(full_map, &small_map), "{downscale:?}: the traversability differs");
+        let (full_confidence, small_confidence) = (full.confidence.unwrap(), small.confidence.unwrap());
+        assert!(same(full_confidence.values(), &upsampled(&small_confidence)), "{downscale:?}: the confidence differs");
+    }
+    let at_width = LivePredictor::load(&halved, &weights).unwrap();
+    let area_map = at_width.predict(&image).unwrap().traversability;
+    let nearest_width =
+        LivePredictor::load(&default_at(WorkingWidth::Pixels(80), Downscale::Nearest), &weights).unwrap();
+    let nearest_map = nearest_width.predict(&image).unwrap().traversability;
+    assert!(!same(area_map.values(), nearest_map.values()), "the downscale changed nothing");
     // An image no wider than the working width is worked at its own size.
     let narrow = area_image(&image, 64, 48);
     let (a, b) = (at_width.predict(&narrow).unwrap(), at_input.predict(&narrow).unwrap());
@@ -66,22 +85,18 @@ fn a_wide_walk_is_worked_at_the_working_width_and_predicted_at_its_own() {
 fn an_annotator_worked_smaller_sees_the_same_ground_and_one_no_smaller_changes_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let walk = five_scenes_walk(dir.path(), 160, 120, 0.1);
-    let text = std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap();
-    let at = |annotate_width: &str| {
-        let text = format!("{text}\n[resolution]\nannotate_width = {annotate_width}\n");
-        PipelineConfig::from_toml(&text, "imost-embedded.toml").unwrap()
-    };
-    let run_at = |annotate_width: &str| {
-        let out = dir.path().join(annotate_width.trim_matches('"'));
-        let report = run(&at(annotate_width), &walk, &RunOptions::quiet(&out)).unwrap();
+    let run_at = |annotate_width: AnnotateWidth| {
+        let out = dir.path().join(format!("{annotate_width:?}"));
+        let config = default_with(ResolutionConfig { annotate_width, ..ResolutionConfig::default() });
+        let report = run(&config, &walk, &RunOptions::quiet(&out)).unwrap();
         (report, std::fs::read(out.join("learner.safetensors")).unwrap())
     };
-    let (working, working_weights) = run_at("\"working\"");
-    let (wide, wide_weights) = run_at("320");
+    let (working, working_weights) = run_at(AnnotateWidth::Working);
+    let (wide, wide_weights) = run_at(AnnotateWidth::Pixels(320));
     assert_eq!(wide_weights, working_weights, "an annotator no narrower than the image changed the run");
     assert_eq!(wide.overall, working.overall);
 
-    let (small, small_weights) = run_at("80");
+    let (small, small_weights) = run_at(AnnotateWidth::Pixels(80));
     assert_ne!(small_weights, working_weights, "the annotator at 80 pixels wide changed nothing");
     // Scored at the input's size, the masks made at 80×60 and brought back cover the same
     // pixels, and the footprints projected at that size land on the same ground: a camera

@@ -58,6 +58,7 @@ fn a_wide_walk_is_worked_at_the_working_width_and_predicted_at_its_own() {
     let upsampled = |map: &imost::core::ScoreMap| resize_plane(map.values(), map.width(), map.height(), 160, 120);
     let same = |a: &[f32], b: &[f32]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
     let nearest = image::imageops::resize(&image, 80, 60, image::imageops::FilterType::Nearest);
+    let mut maps = Vec::new();
     for (downscale, working_image) in [(Downscale::Area, area_image(&image, 80, 60)), (Downscale::Nearest, nearest)] {
         let at_width = LivePredictor::load(&default_at(WorkingWidth::Pixels(80), downscale), &weights).unwrap();
         let full = at_width.predict(&image).unwrap();
@@ -68,13 +69,10 @@ fn a_wide_walk_is_worked_at_the_working_width_and_predicted_at_its_own() {
         assert!(same(full_map, &small_map), "{downscale:?}: the traversability differs");
         let (full_confidence, small_confidence) = (full.confidence.unwrap(), small.confidence.unwrap());
         assert!(same(full_confidence.values(), &upsampled(&small_confidence)), "{downscale:?}: the confidence differs");
+        maps.push(full.traversability);
     }
+    assert!(!same(maps[0].values(), maps[1].values()), "the downscale changed nothing");
     let at_width = LivePredictor::load(&halved, &weights).unwrap();
-    let area_map = at_width.predict(&image).unwrap().traversability;
-    let nearest_width =
-        LivePredictor::load(&default_at(WorkingWidth::Pixels(80), Downscale::Nearest), &weights).unwrap();
-    let nearest_map = nearest_width.predict(&image).unwrap().traversability;
-    assert!(!same(area_map.values(), nearest_map.values()), "the downscale changed nothing");
     // An image no wider than the working width is worked at its own size.
     let narrow = area_image(&image, 64, 48);
     let (a, b) = (at_width.predict(&narrow).unwrap(), at_input.predict(&narrow).unwrap());

@@ -17,6 +17,7 @@ use imost::core::config::PipelineConfig;
 use imost::core::footprint::{FootprintParams, project_footprints};
 use imost::core::init::rng_for;
 use imost::core::node::{NodeStats, PixelSamples};
+use imost::core::resolution::{ResolutionConfig, WorkingWidth};
 use imost::core::walk::Walk;
 use imost::core::{ImageNode, Label, Memory, Pose};
 use imost::imaging::resize::{area_image, resize_plane};
@@ -40,14 +41,16 @@ fn timed<T>(f: impl FnOnce() -> T) -> (T, f64) {
     (value, start.elapsed().as_secs_f64())
 }
 
-/// The default variant, its `[resolution]` replaced by `working_width`.
-fn default_config(working_width: &str) -> PipelineConfig {
-    let text = format!("{}\n[resolution]\nworking_width = {working_width}\n", imost::DEFAULT_CONFIG);
-    PipelineConfig::from_toml(&text, "embedded default").expect("the default parses")
+/// The default variant, its `[resolution]` replaced by `working_width` with the area
+/// downscale the stages below apply themselves.
+fn default_config(working_width: WorkingWidth) -> PipelineConfig {
+    let mut config = PipelineConfig::from_toml(imost::DEFAULT_CONFIG, "embedded default").expect("the default parses");
+    config.resolution = ResolutionConfig { working_width, ..ResolutionConfig::default() };
+    config
 }
 
 /// Median milliseconds of each of [`STAGES`] per frame of `walk`, at `working_width`.
-fn stage_costs(walk: &Walk, working_width: &str, frames: usize) -> [f64; STAGES.len()] {
+fn stage_costs(walk: &Walk, working_width: WorkingWidth, frames: usize) -> [f64; STAGES.len()] {
     let config = default_config(working_width);
     let mut components = config.build().expect("the default builds");
     let train: Vec<_> = walk.train_frames().collect();
@@ -142,7 +145,7 @@ fn idm_costs(clusters: usize, nodes: usize) -> (f64, f64) {
 
 /// Median milliseconds of one step of the default learner on `nodes` nodes.
 fn step_cost(nodes: usize) -> f64 {
-    let config = default_config("320");
+    let config = default_config(WorkingWidth::Pixels(320));
     let context = imost::core::config::BuildContext { seed: 0, feature_channels: 32 };
     let mut learner = config.learner.build(&context).expect("the default learner builds");
     let batch_nodes: Vec<ImageNode> = (0..nodes as u64)
@@ -188,7 +191,8 @@ fn main() {
          frame; ×320 is the total's ratio to 320×240 in the same run. {} threads available.\n",
         std::thread::available_parallelism().map_or(1, |n| n.get())
     ));
-    const MODES: [(&str, &str); 2] = [("at the input's size", "\"input\""), ("at working width 320", "320")];
+    const MODES: [(&str, WorkingWidth); 2] =
+        [("at the input's size", WorkingWidth::Input), ("at working width 320", WorkingWidth::Pixels(320))];
     let mut stage_table = Vec::new();
     for &(w, h) in &SIZES {
         let dir = tempfile::tempdir().expect("a scratch folder");

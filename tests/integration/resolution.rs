@@ -7,14 +7,11 @@ use imost::core::resolution::{AnnotateWidth, Downscale, ResolutionConfig, Workin
 use imost::imaging::resize::{area_image, resize_plane};
 use imost::pipeline::{LivePredictor, RunOptions, run};
 
-use crate::common::{five_scenes_walk, repo_file};
+use crate::common::{default_config, five_scenes_walk};
 
 /// The shipped config with its `[resolution]` table replaced by `resolution`.
 fn default_with(resolution: ResolutionConfig) -> PipelineConfig {
-    let text = std::fs::read_to_string(repo_file("configs/imost-embedded.toml")).unwrap();
-    let mut config = PipelineConfig::from_toml(&text, "imost-embedded.toml").unwrap();
-    config.resolution = resolution;
-    config
+    PipelineConfig { resolution, ..default_config() }
 }
 
 fn default_at(working_width: WorkingWidth, downscale: Downscale) -> PipelineConfig {
